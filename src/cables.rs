@@ -1,0 +1,79 @@
+//! Cable lengths (seed eqs. 5-7, with the routing the paper leaves out) and their Jacobian.
+//!
+//! Across one segment a cable's chord is |t + R(s + p) - b| (seed eq. 5) with
+//! t = s = (0, 0, d/2) and p = b = r (cos beta, sin beta, 0). In the bending plane
+//! this is exactly d cos(a/2) - 2 r cos(beta - phi) sin(a/2) for a segment bend a,
+//! so across a whole section of n segments (y = theta / (2n), L = n d):
+//!
+//!   Lambda = L cos y - r sinc(y) (u cos beta + v sin beta).
+//!
+//! A cable that ends at section k threads every section from the base to k, so its
+//! length is the sum of its Lambda over all of them. (Seed eq. 7 keeps only section
+//! k's own chords, which misses the coupling: the outer sections' cables change
+//! length when the inner sections bend.)
+//!
+//! Valid while the chord stays positive, which profile validation guarantees up to
+//! each section's bending limit.
+
+use crate::math::{sinc, sinc_slope_over_z};
+use crate::profile::{Arm, Cable, Section};
+use crate::shape::{ArmShape, CABLES, DOF};
+use nalgebra::{SMatrix, SVector, Vector2};
+
+pub type CableLengths = SVector<f64, CABLES>;
+/// d(cable lengths)/d(shape): one row per cable, one column per (u1, v1, u2, v2, u3, v3).
+pub type CableJacobian = SMatrix<f64, CABLES, DOF>;
+
+/// Lambda: the cable's length across one whole section (its n chords), mm.
+pub fn section_crossing(section: &Section, uv: Vector2<f64>, cable: &Cable) -> f64 {
+    let n = f64::from(section.segments);
+    let y = uv.norm() / (2.0 * n);
+    let (sb, cb) = cable.angle.sin_cos();
+    section.length * y.cos() - cable.radius * sinc(y) * (uv.x * cb + uv.y * sb)
+}
+
+/// d(Lambda)/du, d(Lambda)/dv.
+fn section_crossing_slope(section: &Section, uv: Vector2<f64>, cable: &Cable) -> Vector2<f64> {
+    let n = f64::from(section.segments);
+    let y = uv.norm() / (2.0 * n);
+    let (sb, cb) = cable.angle.sin_cos();
+    let k = 1.0 / (4.0 * n * n);
+    let sy = sinc(y);
+    let lever = uv.x * cb + uv.y * sb;
+    // d(cos y)/du = -u sinc(y)/(4n^2); d(sinc y)/du = u (sinc'(y)/y)/(4n^2); likewise v.
+    let radial = -section.length * sy * k - cable.radius * lever * sinc_slope_over_z(y) * k;
+    Vector2::new(
+        radial * uv.x - cable.radius * sy * cb,
+        radial * uv.y - cable.radius * sy * sb,
+    )
+}
+
+/// The nine cable lengths, mm, in the arm's cable order.
+pub fn cable_lengths(arm: &Arm, shape: &ArmShape) -> CableLengths {
+    let uv: [Vector2<f64>; 3] = std::array::from_fn(|i| shape.uv(i));
+    CableLengths::from_fn(|c, _| {
+        let cable = &arm.cables[c];
+        (0..=cable.section)
+            .map(|i| section_crossing(&arm.sections[i], uv[i], cable))
+            .sum()
+    })
+}
+
+/// The cable lengths of the straight arm, mm: each cable's sections' lengths.
+pub fn straight_lengths(arm: &Arm) -> CableLengths {
+    CableLengths::from_fn(|c, _| (0..=arm.cables[c].section).map(|i| arm.sections[i].length).sum())
+}
+
+/// The analytic cable Jacobian; block lower triangular, since a cable only feels
+/// the sections it threads.
+pub fn cable_jacobian(arm: &Arm, shape: &ArmShape) -> CableJacobian {
+    let mut jacobian = CableJacobian::zeros();
+    for (c, cable) in arm.cables.iter().enumerate() {
+        for i in 0..=cable.section {
+            let slope = section_crossing_slope(&arm.sections[i], shape.uv(i), cable);
+            jacobian[(c, 2 * i)] = slope.x;
+            jacobian[(c, 2 * i + 1)] = slope.y;
+        }
+    }
+    jacobian
+}

@@ -1,0 +1,71 @@
+//! The command line: parse, dispatch, and turn every failure into one clear line.
+//!
+//! Exit codes: 0 success; 1 a refused input (bad profile, angles out of range,
+//! unknown arm, a file that fails `check`); 2 a malformed command line (clap).
+
+mod check;
+mod fk;
+mod report;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+pub use report::FkReport;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "tendon",
+    version,
+    about = "Teleoperation console for a dual-arm, cable-driven continuum robot"
+)]
+pub struct Cli {
+    /// Write diagnostics (tracing) to this file; nothing is logged to the terminal.
+    #[arg(long, global = true, value_name = "FILE")]
+    pub log: Option<PathBuf>,
+
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Forward kinematics of one arm: tool frame, cable lengths and motor counts.
+    Fk(fk::FkArgs),
+    /// Validate robot profiles; exits non-zero if any is refused.
+    Check(check::CheckArgs),
+    /// Print the robot's state at its home shape (the default with no command).
+    State {
+        /// Robot profile (TOML); default: the built-in profiles/ma2023.toml.
+        #[arg(long, value_name = "FILE")]
+        profile: Option<PathBuf>,
+    },
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    if let Some(path) = &cli.log {
+        start_log(path)?;
+    }
+    match cli.command {
+        Some(Command::Fk(args)) => fk::run(&args),
+        Some(Command::Check(args)) => Ok(check::run(&args)),
+        Some(Command::State { profile }) => report::print_state(profile.as_deref()),
+        None => report::print_state(None),
+    }
+}
+
+fn start_log(path: &std::path::Path) -> anyhow::Result<()> {
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("cannot open log file {}", path.display()))?;
+    tracing_subscriber::fmt()
+        .with_writer(std::sync::Mutex::new(file))
+        .with_ansi(false)
+        .with_max_level(tracing::Level::DEBUG)
+        .try_init()
+        .map_err(|e| anyhow::anyhow!("cannot start logging: {e}"))?;
+    Ok(())
+}

@@ -1,0 +1,187 @@
+//! Forward kinematics of one arm (seed section 3.1, eqs. 1-4) and its pose Jacobian.
+//!
+//! A section of n identical segments, each "translate d/2 along z, rotate theta/n
+//! about the bending axis a = (-sin phi, cos phi, 0), translate d/2", is in closed
+//! form a rotation by theta about a and a displacement
+//!
+//!   p = rho(theta) * Rot(a, theta/2) * z,   rho = d sin(theta/2) / tan(theta/(2n))
+//!
+//! (the chord from the first disk to the last, which leans by half the bend).
+//! Written with x = theta/2, y = theta/(2n) and L = n d, rho = L sinc(x) / tanc(y),
+//! and with the bending vector (u, v) = theta (cos phi, sin phi):
+//!
+//!   p = rho (sinc(x) u / 2, sinc(x) v / 2, cos x),   rotation vector w = (-v, u, 0).
+//!
+//! Every term is smooth in (u, v) through the straight arm, and the cost does not
+//! grow with n.
+
+use crate::math::{Point, Pose, Rotation, Vec3, sinc, sinc_slope_over_z, so3_left_jacobian, tanc, tanc_slope_over_z};
+use crate::profile::{Arm, Section};
+use crate::shape::{ArmShape, DOF, SECTIONS};
+use nalgebra::{Quaternion, SMatrix, Translation3, Vector2};
+
+/// The pose Jacobian: rows 0-2 the tool point's velocity (mm/rad), rows 3-5 the
+/// tool's angular velocity (rad/rad), both in the robot frame; one column per
+/// shape coordinate (u1, v1, u2, v2, u3, v3).
+pub type PoseJacobian = SMatrix<f64, 6, DOF>;
+
+/// Seed eqs. (1)-(3) for one section in closed form: the frame of its last disk in
+/// the frame of its first. `segments` may be any count up to the section's own
+/// (the frame of an intermediate disk is the same formula for j segments of the
+/// same pitch and j/n of the bend).
+pub fn section_pose(length: f64, segments: f64, uv: Vector2<f64>) -> Pose {
+    let theta = uv.norm();
+    let x = 0.5 * theta;
+    let sx = sinc(x);
+    let cx = x.cos();
+    let rho = length * sx / tanc(x / segments);
+    let half = 0.5 * sx;
+    let position = Vec3::new(rho * half * uv.x, rho * half * uv.y, rho * cx);
+    // Unit quaternion of the rotation by theta about a: (cos x, sin x * a), sin x * a = (sinc(x)/2) w.
+    let rotation = Rotation::new_unchecked(Quaternion::new(cx, -half * uv.y, half * uv.x, 0.0));
+    Pose::from_parts(Translation3::from(position), rotation)
+}
+
+/// A section's pose with the derivatives of its position and orientation with
+/// respect to u and v, in the section's base frame.
+struct SectionSlopes {
+    pose: Pose,
+    /// d(position)/du, d(position)/dv.
+    dp: [Vec3; 2],
+    /// Angular velocity per unit du, dv: dR/dq R^T = [omega]x.
+    omega: [Vec3; 2],
+}
+
+fn section_slopes(section: &Section, uv: Vector2<f64>) -> SectionSlopes {
+    let (u, v) = (uv.x, uv.y);
+    let n = f64::from(section.segments);
+    let big_l = section.length;
+    let theta = uv.norm();
+    let x = 0.5 * theta;
+    let y = x / n;
+    let sx = sinc(x);
+    let cx = x.cos();
+    let ty = tanc(y);
+    // Everything below is a function of s = theta^2; ' is d/ds (dx/ds = 1/(8x), dy/ds = 1/(8 n^2 y)).
+    let dsx = sinc_slope_over_z(x) / 8.0;
+    let dty = tanc_slope_over_z(y) / (8.0 * n * n);
+    let rho = big_l * sx / ty;
+    let drho = big_l * (dsx / ty - sx * dty / (ty * ty));
+    // p = (F u, F v, G)
+    let f = 0.5 * rho * sx;
+    let df = 0.5 * (drho * sx + rho * dsx);
+    let dg = drho * cx - rho * sx / 8.0;
+    let dp = [
+        Vec3::new(f + 2.0 * u * u * df, 2.0 * u * v * df, 2.0 * u * dg),
+        Vec3::new(2.0 * u * v * df, f + 2.0 * v * v * df, 2.0 * v * dg),
+    ];
+    // w = (-v, u, 0): dw/du = (0, 1, 0), dw/dv = (-1, 0, 0).
+    let jl = so3_left_jacobian(&Vec3::new(-v, u, 0.0));
+    let omega = [jl.column(1).into_owned(), -jl.column(0).into_owned()];
+    SectionSlopes {
+        pose: section_pose(big_l, n, uv),
+        dp,
+        omega,
+    }
+}
+
+/// Frames along one arm, all in the robot frame.
+#[derive(Debug, Clone, Copy)]
+pub struct ArmFrames {
+    /// The first disk of each section (the last disk of the one below).
+    pub section_base: [Pose; SECTIONS],
+    /// The last disk of each section.
+    pub section_end: [Pose; SECTIONS],
+    /// The tool point (seed eq. 3 with the tool frame appended).
+    pub tool: Pose,
+}
+
+/// Forward kinematics: base transform x section 1 x section 2 x section 3 x tool frame.
+pub fn forward(arm: &Arm, shape: &ArmShape) -> ArmFrames {
+    let mut section_base = [arm.t_robot_base; SECTIONS];
+    let mut section_end = [arm.t_robot_base; SECTIONS];
+    let mut t = arm.t_robot_base;
+    for (i, section) in arm.sections.iter().enumerate() {
+        section_base[i] = t;
+        t *= section_pose(section.length, f64::from(section.segments), shape.uv(i));
+        section_end[i] = t;
+    }
+    ArmFrames {
+        section_base,
+        section_end,
+        tool: t * arm.t_tip_tool,
+    }
+}
+
+/// The tool pose in the robot frame.
+pub fn tool_pose(arm: &Arm, shape: &ArmShape) -> Pose {
+    forward(arm, shape).tool
+}
+
+/// The analytic pose Jacobian (see [`PoseJacobian`] for its layout).
+pub fn pose_jacobian(arm: &Arm, shape: &ArmShape) -> PoseJacobian {
+    let mut jacobian = PoseJacobian::zeros();
+    let mut t = arm.t_robot_base;
+    let mut slopes = Vec::with_capacity(SECTIONS);
+    for (i, section) in arm.sections.iter().enumerate() {
+        let s = section_slopes(section, shape.uv(i));
+        let base = t;
+        t *= s.pose;
+        slopes.push((base, t.translation.vector, s));
+    }
+    let tool = (t * arm.t_tip_tool).translation.vector;
+    for (i, (base, end, s)) in slopes.iter().enumerate() {
+        for j in 0..2 {
+            let omega = base.rotation * s.omega[j];
+            let velocity = base.rotation * s.dp[j] + omega.cross(&(tool - end));
+            let mut column = jacobian.column_mut(2 * i + j);
+            column.fixed_rows_mut::<3>(0).copy_from(&velocity);
+            column.fixed_rows_mut::<3>(3).copy_from(&omega);
+        }
+    }
+    jacobian
+}
+
+/// One disk of the backbone, for drawing and for collision checks.
+#[derive(Debug, Clone, Copy)]
+pub struct Disk {
+    /// The disk's centre and orientation in the robot frame.
+    pub t_robot_disk: Pose,
+    pub radius: f64,
+    /// The section it belongs to (0 = base).
+    pub section: usize,
+}
+
+impl Disk {
+    pub fn centre(&self) -> Point {
+        Point::from(self.t_robot_disk.translation.vector)
+    }
+}
+
+/// Every disk of the arm, base to tip: the base section's first disk, then each
+/// section's n further disks (the last disk of a section is counted with it).
+pub fn disks(arm: &Arm, shape: &ArmShape) -> Vec<Disk> {
+    let total = 1 + arm.sections.iter().map(|s| s.segments as usize).sum::<usize>();
+    let mut out = Vec::with_capacity(total);
+    out.push(Disk {
+        t_robot_disk: arm.t_robot_base,
+        radius: arm.sections[0].disk_radius,
+        section: 0,
+    });
+    let mut t = arm.t_robot_base;
+    for (i, section) in arm.sections.iter().enumerate() {
+        let n = f64::from(section.segments);
+        let uv = shape.uv(i);
+        for j in 1..=section.segments {
+            let fraction = f64::from(j) / n;
+            let pose = section_pose(section.length * fraction, f64::from(j), uv * fraction);
+            out.push(Disk {
+                t_robot_disk: t * pose,
+                radius: section.disk_radius,
+                section: i,
+            });
+        }
+        t *= section_pose(section.length, n, uv);
+    }
+    out
+}

@@ -1,0 +1,14 @@
+//! `tendon`: a teleoperation console for a dual-arm, cable-driven continuum robot.
+//!
+//! The robot model, base to screen: a [`profile`] describes the robot; [`kinematics`]
+//! turns an arm's [`shape`] into frames and the pose Jacobian; [`cables`] gives the
+//! nine cable lengths and their Jacobian; [`motors`] turns cable lengths into
+//! encoder counts. [`cli`] is the command line on top.
+
+pub mod cables;
+pub mod cli;
+pub mod kinematics;
+pub mod math;
+pub mod motors;
+pub mod profile;
+pub mod shape;

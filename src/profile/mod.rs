@@ -1,0 +1,193 @@
+//! A robot profile: the arms, their sections and cables, and the motor map.
+//!
+//! Read in two steps: `raw` is the TOML as written (with spans), `validate`
+//! turns it into the types below or refuses it with the line and the field.
+//! Files hold degrees and millimetres; these types hold radians and millimetres.
+
+mod error;
+mod raw;
+mod validate;
+
+pub use error::{Invalid, Problem, ProfileError};
+
+use crate::math::Pose;
+use crate::shape::{ArmShape, CABLES, SECTIONS};
+use std::path::Path;
+
+/// The default profile, the reference prototype, built into the binary so that
+/// `tendon` runs from any directory.
+pub const BUILTIN_NAME: &str = "profiles/ma2023.toml";
+pub const BUILTIN_TEXT: &str = include_str!("../../profiles/ma2023.toml");
+
+/// A motor's number in the motor map (the pack's numbering, from 1).
+pub type MotorId = u8;
+
+#[derive(Debug, Clone)]
+pub struct Profile {
+    pub name: String,
+    pub description: String,
+    /// Where it was read from, for messages.
+    pub source: String,
+    /// Diameter of every cable hole, for the overlap check.
+    pub cable_hole_diameter: f64,
+    pub arms: Vec<Arm>,
+    /// Position-controlled motors (cables and gripper), by ascending id.
+    pub motors: Vec<Motor>,
+    pub gripper: Option<Gripper>,
+    pub spindle: Option<Spindle>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Tool {
+    Grinder,
+    Gripper,
+    None,
+}
+
+impl Tool {
+    pub fn name(self) -> &'static str {
+        match self {
+            Tool::Grinder => "grinder",
+            Tool::Gripper => "gripper",
+            Tool::None => "no tool",
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Arm {
+    pub name: String,
+    pub tool: Tool,
+    /// The arm's base in the robot frame (seed eq. 4, T0).
+    pub t_robot_base: Pose,
+    /// The tool point in the frame of the tip section's last disk.
+    pub t_tip_tool: Pose,
+    /// Base to tip.
+    pub sections: [Section; SECTIONS],
+    /// The nine cables: the base section's three, then the middle's, then the tip's.
+    pub cables: [Cable; CABLES],
+    pub home: ArmShape,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct Section {
+    /// Length along the backbone when straight, mm.
+    pub length: f64,
+    /// Number of identical disk segments (seed eq. 1: each bends theta / n).
+    pub segments: u32,
+    pub disk_radius: f64,
+    pub hinge_width: f64,
+    pub hinge_thickness: f64,
+    /// Bending limit, rad: theta in [0, theta_max].
+    pub theta_max: f64,
+}
+
+impl Section {
+    /// Disk pitch d = L / n.
+    pub fn pitch(&self) -> f64 {
+        self.length / f64::from(self.segments)
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct Cable {
+    /// The section this cable ends at (0 = base); it runs through all sections below too.
+    pub section: usize,
+    /// Pitch radius of its hole, mm.
+    pub radius: f64,
+    /// Angle of its hole in the disk's xy plane, rad.
+    pub angle: f64,
+    pub motor: MotorId,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct Motor {
+    pub id: MotorId,
+    pub drum_radius: f64,
+    pub counts_per_rev: u32,
+    /// +1 or -1: the sign of the encoder count when the drum pays cable out.
+    pub direction: f64,
+    /// Allowed change of cable length from straight, mm: [min, max], min < 0 < max.
+    pub travel: [f64; 2],
+    /// Largest cable speed, mm/s.
+    pub speed_limit: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Gripper {
+    pub arm: String,
+    pub motor: MotorId,
+    /// Cable travel of the gripper motor, mm, at open and closed.
+    pub open: f64,
+    pub closed: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Spindle {
+    pub arm: String,
+    pub motor: MotorId,
+    pub max_rpm: f64,
+}
+
+impl Profile {
+    /// Read and validate a profile file.
+    pub fn load(path: &Path) -> Result<Self, ProfileError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Read {
+            path: shown.clone(),
+            source,
+        })?;
+        Self::from_toml(&text, &shown)
+    }
+
+    /// The built-in reference profile.
+    pub fn builtin() -> Result<Self, ProfileError> {
+        Self::from_toml(BUILTIN_TEXT, BUILTIN_NAME)
+    }
+
+    /// `load` for a path given, `builtin` otherwise.
+    pub fn load_or_builtin(path: Option<&Path>) -> Result<Self, ProfileError> {
+        match path {
+            Some(path) => Self::load(path),
+            None => Self::builtin(),
+        }
+    }
+
+    /// Validate profile text; `source` names it in messages.
+    pub fn from_toml(text: &str, source: &str) -> Result<Self, ProfileError> {
+        let raw: raw::RawProfile = toml::from_str(text).map_err(|e| {
+            let (line, column) = e.span().map(|s| line_column(text, s.start)).unwrap_or((0, 0));
+            ProfileError::Syntax {
+                path: source.to_string(),
+                line,
+                column,
+                message: e.message().trim().to_string(),
+            }
+        })?;
+        let profile = validate::validate(raw, text, source)?;
+        tracing::debug!(profile = %profile.name, source, "profile loaded");
+        Ok(profile)
+    }
+
+    pub fn arm(&self, name: &str) -> Option<&Arm> {
+        self.arms.iter().find(|a| a.name == name)
+    }
+
+    pub fn arm_names(&self) -> Vec<String> {
+        self.arms.iter().map(|a| a.name.clone()).collect()
+    }
+
+    pub fn motor(&self, id: MotorId) -> Option<&Motor> {
+        self.motors.iter().find(|m| m.id == id)
+    }
+}
+
+/// 1-based line and column of a byte offset.
+pub(crate) fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text.as_bytes()[..offset];
+    let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+    let line_start = before.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let column = String::from_utf8_lossy(&before[line_start..]).chars().count() + 1;
+    (line, column)
+}

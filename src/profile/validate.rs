@@ -1,0 +1,590 @@
+//! From the raw TOML to a `Profile`, refusing what cannot be built or driven.
+//! Every problem found is reported, not only the first, each with its line.
+
+use super::raw::{RawArm, RawFrame, RawGripper, RawMotor, RawProfile, RawSection, RawSpindle, RawTool};
+use super::{Arm, Cable, Gripper, Invalid, Motor, MotorId, Problem, Profile, ProfileError, Section, Spindle, Tool};
+use crate::math::{Pose, Rotation, Vec3, rad};
+use crate::shape::{ArmShape, CABLES_PER_SECTION, SECTION_NAMES, SECTIONS};
+use nalgebra::Translation3;
+use std::collections::BTreeMap;
+use std::ops::Range;
+use toml::Spanned;
+
+/// How far from 120 degrees apart a section's cables may be, in degrees.
+const SPACING_TOLERANCE_DEG: f64 = 0.01;
+/// The reference design is dual-arm; the console is built for exactly two.
+const ARMS: usize = 2;
+
+struct Checker<'a> {
+    text: &'a str,
+    problems: Vec<Invalid>,
+}
+
+impl Checker<'_> {
+    fn refuse(&mut self, span: Range<usize>, field: &str, problem: Problem) {
+        let (line, column) = super::line_column(self.text, span.start);
+        self.problems.push(Invalid {
+            line,
+            column,
+            field: field.to_string(),
+            problem,
+        });
+    }
+
+    fn positive(&mut self, value: &Spanned<f64>, field: &str, unit: &'static str) -> f64 {
+        let v = *value.get_ref();
+        if !v.is_finite() {
+            self.refuse(value.span(), field, Problem::NotFinite);
+        } else if v <= 0.0 {
+            self.refuse(value.span(), field, Problem::NotPositive { value: v, unit });
+        }
+        v
+    }
+
+    fn within(&mut self, value: &Spanned<f64>, field: &str, min: f64, max: f64, unit: &'static str) -> f64 {
+        let v = *value.get_ref();
+        if !v.is_finite() {
+            self.refuse(value.span(), field, Problem::NotFinite);
+        } else if !(min..=max).contains(&v) {
+            self.refuse(
+                value.span(),
+                field,
+                Problem::OutOfRange {
+                    value: v,
+                    min,
+                    max,
+                    unit,
+                },
+            );
+        }
+        v
+    }
+
+    fn integer_within(&mut self, value: &Spanned<i64>, field: &str, min: i64, max: i64, unit: &'static str) -> i64 {
+        let v = *value.get_ref();
+        if !(min..=max).contains(&v) {
+            let problem = Problem::OutOfRange {
+                value: v as f64,
+                min: min as f64,
+                max: max as f64,
+                unit,
+            };
+            self.refuse(value.span(), field, problem);
+        }
+        v.clamp(min, max)
+    }
+
+    fn all_finite(&mut self, values: &[f64], span: Range<usize>, field: &str) {
+        if values.iter().any(|v| !v.is_finite()) {
+            self.refuse(span, field, Problem::NotFinite);
+        }
+    }
+}
+
+/// Who drives each motor, for "used twice" and "unused".
+type Usage = BTreeMap<MotorId, String>;
+
+pub(super) fn validate(raw: RawProfile, text: &str, source: &str) -> Result<Profile, ProfileError> {
+    let mut c = Checker {
+        text,
+        problems: Vec::new(),
+    };
+    if raw.name.get_ref().trim().is_empty() {
+        c.refuse(raw.name.span(), "name", Problem::Empty);
+    }
+    let hole = c.positive(&raw.cable_hole_diameter_mm, "cable_hole_diameter_mm", "mm");
+    let motors = motors(&mut c, &raw.motors);
+    let mut usage = Usage::new();
+
+    if raw.arms.get_ref().len() != ARMS {
+        let found = raw.arms.get_ref().len();
+        c.refuse(
+            raw.arms.span(),
+            "arms",
+            Problem::WrongCount {
+                expected: ARMS,
+                found,
+                what: "arms",
+            },
+        );
+    }
+    let mut arms: Vec<Arm> = Vec::new();
+    for raw_arm in raw.arms.get_ref() {
+        if let Some(arm) = arm(&mut c, raw_arm, hole, &motors, &mut usage) {
+            if arms.iter().any(|a| a.name == arm.name) {
+                let problem = Problem::DuplicateArm { name: arm.name.clone() };
+                c.refuse(raw_arm.get_ref().name.span(), "arms / name", problem);
+            }
+            arms.push(arm);
+        }
+    }
+    let known: Vec<String> = arms.iter().map(|a| a.name.clone()).collect();
+
+    let gripper = raw
+        .gripper
+        .as_ref()
+        .map(|g| gripper(&mut c, g, &arms, &known, &motors, &mut usage));
+    let spindle = raw
+        .spindle
+        .as_ref()
+        .map(|s| spindle(&mut c, s, &arms, &known, &motors, &usage));
+
+    for (motor, raw_motor) in motors.iter().zip(raw.motors.get_ref()) {
+        if !usage.contains_key(&motor.id) {
+            let problem = Problem::MotorUnused {
+                motor: i64::from(motor.id),
+            };
+            c.refuse(raw_motor.get_ref().id.span(), &format!("motor {}", motor.id), problem);
+        }
+    }
+
+    if !c.problems.is_empty() {
+        let mut problems = c.problems;
+        problems.sort_by_key(|p| (p.line, p.column));
+        return Err(ProfileError::Invalid {
+            path: source.to_string(),
+            problems,
+        });
+    }
+    let mut motors = motors;
+    motors.sort_by_key(|m| m.id);
+    Ok(Profile {
+        name: raw.name.into_inner(),
+        description: raw.description,
+        source: source.to_string(),
+        cable_hole_diameter: hole,
+        arms,
+        motors,
+        gripper,
+        spindle,
+    })
+}
+
+fn motors(c: &mut Checker, raw: &Spanned<Vec<Spanned<RawMotor>>>) -> Vec<Motor> {
+    let mut motors: Vec<Motor> = Vec::new();
+    for raw_motor in raw.get_ref() {
+        let m = raw_motor.get_ref();
+        let id = c.integer_within(&m.id, "motors / id", 1, i64::from(MotorId::MAX), "") as MotorId;
+        let field = |key: &str| format!("motor {id} / {key}");
+        if motors.iter().any(|other| other.id == id) {
+            c.refuse(
+                m.id.span(),
+                &field("id"),
+                Problem::DuplicateMotorId { motor: i64::from(id) },
+            );
+        }
+        let drum_radius = c.positive(&m.drum_radius_mm, &field("drum_radius_mm"), "mm");
+        let counts_per_rev = c.integer_within(
+            &m.counts_per_rev,
+            &field("counts_per_rev"),
+            1,
+            i64::from(u32::MAX),
+            "counts",
+        ) as u32;
+        let direction = *m.direction.get_ref();
+        if direction != 1 && direction != -1 {
+            c.refuse(
+                m.direction.span(),
+                &field("direction"),
+                Problem::NotADirection { value: direction },
+            );
+        }
+        let travel = *m.travel_mm.get_ref();
+        c.all_finite(&travel, m.travel_mm.span(), &field("travel_mm"));
+        if !(travel[0] < 0.0 && travel[1] > 0.0) {
+            let problem = Problem::TravelExcludesStraight {
+                min: travel[0],
+                max: travel[1],
+            };
+            c.refuse(m.travel_mm.span(), &field("travel_mm"), problem);
+        }
+        let speed_limit = c.positive(&m.speed_mm_s, &field("speed_mm_s"), "mm/s");
+        motors.push(Motor {
+            id,
+            drum_radius,
+            counts_per_rev,
+            direction: direction.signum() as f64,
+            travel,
+            speed_limit,
+        });
+    }
+    motors
+}
+
+fn frame(c: &mut Checker, raw: &RawFrame, field: &str) -> Pose {
+    let p = *raw.position_mm.get_ref();
+    c.all_finite(&p, raw.position_mm.span(), &format!("{field} / position_mm"));
+    let [roll, pitch, yaw] = *raw.rpy_deg.get_ref();
+    c.all_finite(&[roll, pitch, yaw], raw.rpy_deg.span(), &format!("{field} / rpy_deg"));
+    Pose::from_parts(
+        Translation3::from(Vec3::new(p[0], p[1], p[2])),
+        Rotation::from_euler_angles(rad(roll), rad(pitch), rad(yaw)),
+    )
+}
+
+fn arm(c: &mut Checker, raw: &Spanned<RawArm>, hole: f64, motors: &[Motor], usage: &mut Usage) -> Option<Arm> {
+    let a = raw.get_ref();
+    let name = a.name.get_ref().trim().to_string();
+    if name.is_empty() {
+        c.refuse(a.name.span(), "arms / name", Problem::Empty);
+    }
+    let at = |key: &str| format!("arm \"{name}\" / {key}");
+    let tool = match *a.tool.get_ref() {
+        RawTool::Grinder => Tool::Grinder,
+        RawTool::Gripper => Tool::Gripper,
+        RawTool::None => Tool::None,
+    };
+    let t_robot_base = frame(c, &a.base, &at("base"));
+    let t_tip_tool = frame(c, &a.tool_frame, &at("tool_frame"));
+
+    let raw_sections = a.sections.get_ref();
+    if raw_sections.len() != SECTIONS {
+        let problem = Problem::WrongCount {
+            expected: SECTIONS,
+            found: raw_sections.len(),
+            what: "sections",
+        };
+        c.refuse(a.sections.span(), &at("sections"), problem);
+        return None;
+    }
+    let sections: [Section; SECTIONS] = std::array::from_fn(|i| section(c, raw_sections[i].get_ref(), &name, i));
+    let cables = cables(c, &name, raw_sections, &sections, hole, motors, usage)?;
+
+    let home = match &a.home_deg {
+        None => ArmShape::straight(),
+        Some(h) => home(c, h, &sections, &at("home_deg"))?,
+    };
+    Some(Arm {
+        name,
+        tool,
+        t_robot_base,
+        t_tip_tool,
+        sections,
+        cables,
+        home,
+    })
+}
+
+fn section_field(arm: &str, i: usize, key: &str) -> String {
+    format!("arm \"{arm}\" / section {} ({}) / {key}", i + 1, SECTION_NAMES[i])
+}
+
+fn section(c: &mut Checker, s: &RawSection, arm: &str, i: usize) -> Section {
+    let field = |key: &str| section_field(arm, i, key);
+    let length = c.positive(&s.length_mm, &field("length_mm"), "mm");
+    let segments = c.integer_within(&s.segments, &field("segments"), 1, 1000, "segments");
+    let disk_radius = 0.5 * c.positive(&s.disk_diameter_mm, &field("disk_diameter_mm"), "mm");
+    let hinge_width = c.positive(&s.hinge_width_mm, &field("hinge_width_mm"), "mm");
+    let hinge_thickness = c.positive(&s.hinge_thickness_mm, &field("hinge_thickness_mm"), "mm");
+    // Below 180: at 180 degrees a one-segment section folds back on itself.
+    let theta_max_deg = c.within(&s.theta_max_deg, &field("theta_max_deg"), 0.0, 179.0, "degrees");
+    if theta_max_deg == 0.0 {
+        c.refuse(
+            s.theta_max_deg.span(),
+            &field("theta_max_deg"),
+            Problem::NotPositive {
+                value: 0.0,
+                unit: "degrees",
+            },
+        );
+    }
+    let section = Section {
+        length,
+        segments: segments as u32,
+        disk_radius,
+        hinge_width,
+        hinge_thickness,
+        theta_max: rad(theta_max_deg),
+    };
+    // Seed eq. (5) at the disk rim: the rims meet when d cos(a/2) = 2 R sin(a/2).
+    let per_segment = theta_max_deg / segments as f64;
+    let touch_deg = (2.0 * (section.pitch() / (2.0 * disk_radius)).atan()).to_degrees();
+    if length > 0.0 && disk_radius > 0.0 && per_segment >= touch_deg {
+        let problem = Problem::DisksTouch {
+            per_segment_deg: per_segment,
+            touch_deg,
+            segments,
+        };
+        c.refuse(s.theta_max_deg.span(), &field("theta_max_deg"), problem);
+    }
+    section
+}
+
+#[allow(clippy::too_many_arguments)]
+fn cables(
+    c: &mut Checker,
+    arm: &str,
+    raw_sections: &[Spanned<RawSection>],
+    sections: &[Section; SECTIONS],
+    hole: f64,
+    motors: &[Motor],
+    usage: &mut Usage,
+) -> Option<[Cable; SECTIONS * CABLES_PER_SECTION]> {
+    let mut cables = Vec::with_capacity(SECTIONS * CABLES_PER_SECTION);
+    let mut complete = true;
+    for (i, raw) in raw_sections.iter().enumerate() {
+        let s = raw.get_ref();
+        let field = |key: &str| section_field(arm, i, key);
+        let radius = c.positive(&s.cable_radius_mm, &field("cable_radius_mm"), "mm");
+        let angles = s.cable_angles_deg.get_ref();
+        let ids = s.cable_motors.get_ref();
+        for (values, span, key, what) in [
+            (angles.len(), s.cable_angles_deg.span(), "cable_angles_deg", "angles"),
+            (ids.len(), s.cable_motors.span(), "cable_motors", "motors"),
+        ] {
+            if values != CABLES_PER_SECTION {
+                let problem = Problem::WrongCount {
+                    expected: CABLES_PER_SECTION,
+                    found: values,
+                    what,
+                };
+                c.refuse(span, &field(key), problem);
+                complete = false;
+            }
+        }
+        if !complete {
+            continue;
+        }
+        c.all_finite(angles, s.cable_angles_deg.span(), &field("cable_angles_deg"));
+        if !evenly_spaced(angles) {
+            let problem = Problem::CablesNotEvenlySpaced {
+                angles_deg: angles.clone(),
+            };
+            c.refuse(s.cable_angles_deg.span(), &field("cable_angles_deg"), problem);
+        }
+        // A cable ending at section i threads the disks of every section up to i.
+        for (j, inner) in sections.iter().enumerate().take(i + 1) {
+            let reach = radius + 0.5 * hole;
+            if reach > inner.disk_radius {
+                let problem = Problem::HoleOutsideDisk {
+                    reach_mm: reach,
+                    disk_radius_mm: inner.disk_radius,
+                    section: j + 1,
+                };
+                c.refuse(s.cable_radius_mm.span(), &field("cable_radius_mm"), problem);
+            }
+        }
+        for (k, (&angle, &id)) in angles.iter().zip(ids).enumerate() {
+            let who = format!("arm \"{arm}\" section {} cable {}", i + 1, k + 1);
+            let motor = claim(
+                c,
+                id,
+                s.cable_motors.span(),
+                &field("cable_motors"),
+                &who,
+                motors,
+                usage,
+            );
+            let cable = Cable {
+                section: i,
+                radius,
+                angle: rad(angle),
+                motor,
+            };
+            for (other_index, other) in cables.iter().enumerate() {
+                let distance = hole_distance(&cable, other);
+                if distance < hole {
+                    let other_name = format!("section {} cable {}", other_index / 3 + 1, other_index % 3 + 1);
+                    let problem = Problem::HolesOverlap {
+                        other: other_name,
+                        section: 1,
+                        distance_mm: distance,
+                        minimum_mm: hole,
+                    };
+                    c.refuse(s.cable_angles_deg.span(), &field("cable_angles_deg"), problem);
+                }
+            }
+            cables.push(cable);
+        }
+    }
+    if !complete {
+        return None;
+    }
+    cables.try_into().ok()
+}
+
+fn evenly_spaced(angles: &[f64]) -> bool {
+    let mut sorted: Vec<f64> = angles.iter().map(|a| a.rem_euclid(360.0)).collect();
+    sorted.sort_by(f64::total_cmp);
+    let n = sorted.len();
+    (0..n).all(|i| {
+        let next = if i + 1 == n { sorted[0] + 360.0 } else { sorted[i + 1] };
+        ((next - sorted[i]) - 360.0 / n as f64).abs() <= SPACING_TOLERANCE_DEG
+    })
+}
+
+/// Distance between the centres of two cable holes in one disk.
+fn hole_distance(a: &Cable, b: &Cable) -> f64 {
+    let pa = Vec3::new(a.radius * a.angle.cos(), a.radius * a.angle.sin(), 0.0);
+    let pb = Vec3::new(b.radius * b.angle.cos(), b.radius * b.angle.sin(), 0.0);
+    (pa - pb).norm()
+}
+
+/// Give motor `id` to `who`, refusing unknown and shared motors.
+fn claim(
+    c: &mut Checker,
+    id: i64,
+    span: Range<usize>,
+    field: &str,
+    who: &str,
+    motors: &[Motor],
+    usage: &mut Usage,
+) -> MotorId {
+    let Some(motor) = motors.iter().find(|m| i64::from(m.id) == id) else {
+        c.refuse(span, field, Problem::UnknownMotor { motor: id });
+        return 0;
+    };
+    if let Some(first) = usage.get(&motor.id) {
+        let problem = Problem::MotorUsedTwice {
+            motor: id,
+            first: first.clone(),
+        };
+        c.refuse(span, field, problem);
+    } else {
+        usage.insert(motor.id, who.to_string());
+    }
+    motor.id
+}
+
+fn home(c: &mut Checker, raw: &Spanned<Vec<f64>>, sections: &[Section; SECTIONS], field: &str) -> Option<ArmShape> {
+    let values = raw.get_ref();
+    if values.len() != 2 * SECTIONS {
+        let problem = Problem::WrongCount {
+            expected: 2 * SECTIONS,
+            found: values.len(),
+            what: "angles (T1,P1,T2,P2,T3,P3)",
+        };
+        c.refuse(raw.span(), field, problem);
+        return None;
+    }
+    c.all_finite(values, raw.span(), field);
+    let angles: [(f64, f64); SECTIONS] = std::array::from_fn(|i| (rad(values[2 * i]), rad(values[2 * i + 1])));
+    for (i, ((theta, _), section)) in angles.iter().zip(sections).enumerate() {
+        let max = section.theta_max.to_degrees();
+        if !(0.0..=section.theta_max).contains(theta) {
+            let problem = Problem::OutOfRange {
+                value: values[2 * i],
+                min: 0.0,
+                max,
+                unit: "degrees",
+            };
+            c.refuse(raw.span(), &format!("{field} / theta of section {}", i + 1), problem);
+        }
+    }
+    Some(ArmShape::from_theta_phi(angles))
+}
+
+fn named_arm<'a>(
+    c: &mut Checker,
+    name: &Spanned<String>,
+    field: &str,
+    arms: &'a [Arm],
+    known: &[String],
+    needs: Tool,
+) -> Option<&'a Arm> {
+    let Some(arm) = arms.iter().find(|a| a.name == *name.get_ref()) else {
+        c.refuse(
+            name.span(),
+            field,
+            Problem::UnknownArm {
+                name: name.get_ref().clone(),
+                known: known.to_vec(),
+            },
+        );
+        return None;
+    };
+    if arm.tool != needs {
+        let problem = Problem::WrongTool {
+            arm: arm.name.clone(),
+            carries: arm.tool.name().to_string(),
+            needs: needs.name().to_string(),
+        };
+        c.refuse(name.span(), field, problem);
+    }
+    Some(arm)
+}
+
+fn gripper(
+    c: &mut Checker,
+    raw: &Spanned<RawGripper>,
+    arms: &[Arm],
+    known: &[String],
+    motors: &[Motor],
+    usage: &mut Usage,
+) -> Gripper {
+    let g = raw.get_ref();
+    named_arm(c, &g.arm, "gripper / arm", arms, known, Tool::Gripper);
+    let motor = claim(
+        c,
+        *g.motor.get_ref(),
+        g.motor.span(),
+        "gripper / motor",
+        "the gripper",
+        motors,
+        usage,
+    );
+    let travel = motors
+        .iter()
+        .find(|m| m.id == motor)
+        .map_or([f64::MIN, f64::MAX], |m| m.travel);
+    let open = c.within(&g.open_mm, "gripper / open_mm", travel[0], travel[1], "mm");
+    let closed = c.within(&g.closed_mm, "gripper / closed_mm", travel[0], travel[1], "mm");
+    Gripper {
+        arm: g.arm.get_ref().clone(),
+        motor,
+        open,
+        closed,
+    }
+}
+
+fn spindle(
+    c: &mut Checker,
+    raw: &Spanned<RawSpindle>,
+    arms: &[Arm],
+    known: &[String],
+    motors: &[Motor],
+    usage: &Usage,
+) -> Spindle {
+    let s = raw.get_ref();
+    named_arm(c, &s.arm, "spindle / arm", arms, known, Tool::Grinder);
+    let id = c.integer_within(&s.motor, "spindle / motor", 1, i64::from(MotorId::MAX), "") as MotorId;
+    // The spindle is speed-controlled: it has no drum and no place in [[motors]].
+    if let Some(first) = usage.get(&id) {
+        c.refuse(
+            s.motor.span(),
+            "spindle / motor",
+            Problem::MotorUsedTwice {
+                motor: i64::from(id),
+                first: first.clone(),
+            },
+        );
+    } else if motors.iter().any(|m| m.id == id) {
+        let first = "a position motor under [[motors]] (the spindle is speed-controlled; remove it there)".to_string();
+        c.refuse(
+            s.motor.span(),
+            "spindle / motor",
+            Problem::MotorUsedTwice {
+                motor: i64::from(id),
+                first,
+            },
+        );
+    }
+    let max_rpm = c.positive(&s.max_rpm, "spindle / max_rpm", "rpm");
+    Spindle {
+        arm: s.arm.get_ref().clone(),
+        motor: id,
+        max_rpm,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::evenly_spaced;
+
+    #[test]
+    fn spacing_wraps_around_the_circle() {
+        assert!(evenly_spaced(&[80.0, 200.0, 320.0]));
+        assert!(evenly_spaced(&[320.0, 80.0, -160.0]));
+        assert!(!evenly_spaced(&[0.0, 100.0, 240.0]));
+    }
+}
