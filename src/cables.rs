@@ -17,44 +17,50 @@
 
 use crate::math::{sinc, sinc_slope_over_z};
 use crate::profile::{Arm, Cable, Section};
-use crate::shape::{ArmShape, CABLES, DOF};
+use crate::shape::{ArmShape, CABLES, DOF, SECTIONS};
 use nalgebra::{SMatrix, SVector, Vector2};
 
 pub type CableLengths = SVector<f64, CABLES>;
 /// d(cable lengths)/d(shape): one row per cable, one column per (u1, v1, u2, v2, u3, v3).
 pub type CableJacobian = SMatrix<f64, CABLES, DOF>;
 
+/// The per-section factors of Lambda: (L cos y, sinc y) with y = theta / (2n).
+fn crossing_terms(section: &Section, uv: Vector2<f64>) -> (f64, f64) {
+    let y = uv.norm() / (2.0 * f64::from(section.segments));
+    (section.length * y.cos(), sinc(y))
+}
+
 /// Lambda: the cable's length across one whole section (its n chords), mm.
 pub fn section_crossing(section: &Section, uv: Vector2<f64>, cable: &Cable) -> f64 {
-    let n = f64::from(section.segments);
-    let y = uv.norm() / (2.0 * n);
-    let (sb, cb) = cable.angle.sin_cos();
-    section.length * y.cos() - cable.radius * sinc(y) * (uv.x * cb + uv.y * sb)
+    let (backbone, sy) = crossing_terms(section, uv);
+    backbone - cable.radius * sy * uv.dot(&cable.direction)
 }
 
 /// d(Lambda)/du, d(Lambda)/dv.
 fn section_crossing_slope(section: &Section, uv: Vector2<f64>, cable: &Cable) -> Vector2<f64> {
     let n = f64::from(section.segments);
     let y = uv.norm() / (2.0 * n);
-    let (sb, cb) = cable.angle.sin_cos();
     let k = 1.0 / (4.0 * n * n);
     let sy = sinc(y);
-    let lever = uv.x * cb + uv.y * sb;
+    let lever = uv.dot(&cable.direction);
     // d(cos y)/du = -u sinc(y)/(4n^2); d(sinc y)/du = u (sinc'(y)/y)/(4n^2); likewise v.
     let radial = -section.length * sy * k - cable.radius * lever * sinc_slope_over_z(y) * k;
-    Vector2::new(
-        radial * uv.x - cable.radius * sy * cb,
-        radial * uv.y - cable.radius * sy * sb,
-    )
+    uv * radial - cable.direction * (cable.radius * sy)
 }
 
 /// The nine cable lengths, mm, in the arm's cable order.
 pub fn cable_lengths(arm: &Arm, shape: &ArmShape) -> CableLengths {
-    let uv: [Vector2<f64>; 3] = std::array::from_fn(|i| shape.uv(i));
+    // The trigonometry depends on the section only; each cable adds its lever arm.
+    let terms: [(f64, f64, Vector2<f64>); SECTIONS] = std::array::from_fn(|i| {
+        let uv = shape.uv(i);
+        let (backbone, sy) = crossing_terms(&arm.sections[i], uv);
+        (backbone, sy, uv)
+    });
     CableLengths::from_fn(|c, _| {
         let cable = &arm.cables[c];
-        (0..=cable.section)
-            .map(|i| section_crossing(&arm.sections[i], uv[i], cable))
+        terms[..=cable.section]
+            .iter()
+            .map(|(backbone, sy, uv)| backbone - cable.radius * sy * uv.dot(&cable.direction))
             .sum()
     })
 }

@@ -122,13 +122,12 @@ pub fn tool_pose(arm: &Arm, shape: &ArmShape) -> Pose {
 pub fn pose_jacobian(arm: &Arm, shape: &ArmShape) -> PoseJacobian {
     let mut jacobian = PoseJacobian::zeros();
     let mut t = arm.t_robot_base;
-    let mut slopes = Vec::with_capacity(SECTIONS);
-    for (i, section) in arm.sections.iter().enumerate() {
-        let s = section_slopes(section, shape.uv(i));
+    let slopes: [_; SECTIONS] = std::array::from_fn(|i| {
+        let s = section_slopes(&arm.sections[i], shape.uv(i));
         let base = t;
         t *= s.pose;
-        slopes.push((base, t.translation.vector, s));
-    }
+        (base, t.translation.vector, s)
+    });
     let tool = (t * arm.t_tip_tool).translation.vector;
     for (i, (base, end, s)) in slopes.iter().enumerate() {
         for j in 0..2 {

@@ -139,7 +139,7 @@ mod tests {
     #[test]
     fn series_and_closed_forms_agree_where_they_meet() {
         for f in [sinc_slope_over_z, tanc_slope_over_z, one_minus_sinc_over_z2] {
-            let below = f(SERIES_BELOW * (1.0 - 1e-12));
+            let below = f(f64::from_bits(SERIES_BELOW.to_bits() - 1)); // the float just below
             let above = f(SERIES_BELOW);
             assert_relative_eq!(below, above, max_relative = 1e-13);
         }

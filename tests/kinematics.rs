@@ -195,12 +195,7 @@ fn many_segments_approach_the_continuous_arc() {
         // The segment chain cuts the arc's corners by O(d^2) per unit length.
         assert_relative_eq!(p, arc, epsilon = 1e-5);
         for beta in [0.0, 1.0, 2.5, -2.0] {
-            let cable = Cable {
-                section: 0,
-                radius: 15.0,
-                angle: beta,
-                motor: 1,
-            };
+            let cable = Cable::new(0, 15.0, beta, 1);
             let change = section_crossing(&section, uv, &cable) - length;
             assert_relative_eq!(change, -cable.radius * theta * (beta - phi).cos(), epsilon = 1e-5);
         }

@@ -12,6 +12,7 @@ pub use error::{Invalid, Problem, ProfileError};
 
 use crate::math::Pose;
 use crate::shape::{ArmShape, CABLES, SECTIONS};
+use nalgebra::Vector2;
 use std::path::Path;
 
 /// The default profile, the reference prototype, built into the binary so that
@@ -97,7 +98,21 @@ pub struct Cable {
     pub radius: f64,
     /// Angle of its hole in the disk's xy plane, rad.
     pub angle: f64,
+    /// (cos angle, sin angle), kept because every cable length needs it.
+    pub direction: Vector2<f64>,
     pub motor: MotorId,
+}
+
+impl Cable {
+    pub fn new(section: usize, radius: f64, angle: f64, motor: MotorId) -> Self {
+        Cable {
+            section,
+            radius,
+            angle,
+            direction: Vector2::new(angle.cos(), angle.sin()),
+            motor,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy)]

@@ -375,12 +375,7 @@ fn cables(
                 motors,
                 usage,
             );
-            let cable = Cable {
-                section: i,
-                radius,
-                angle: rad(angle),
-                motor,
-            };
+            let cable = Cable::new(i, radius, rad(angle), motor);
             for (other_index, other) in cables.iter().enumerate() {
                 let distance = hole_distance(&cable, other);
                 if distance < hole {
@@ -415,9 +410,7 @@ fn evenly_spaced(angles: &[f64]) -> bool {
 
 /// Distance between the centres of two cable holes in one disk.
 fn hole_distance(a: &Cable, b: &Cable) -> f64 {
-    let pa = Vec3::new(a.radius * a.angle.cos(), a.radius * a.angle.sin(), 0.0);
-    let pb = Vec3::new(b.radius * b.angle.cos(), b.radius * b.angle.sin(), 0.0);
-    (pa - pb).norm()
+    (a.direction * a.radius - b.direction * b.radius).norm()
 }
 
 /// Give motor `id` to `who`, refusing unknown and shared motors.

@@ -1,0 +1,184 @@
+//! The `tendon` binary as a user runs it: outputs, exit codes, one-line errors.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+use tendon::kinematics::tool_pose;
+use tendon::math::rad;
+use tendon::profile::{BUILTIN_TEXT, Profile};
+use tendon::shape::ArmShape;
+
+fn tendon(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tendon"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A refusal: exit code 1 and one line on stderr, no panic, no backtrace.
+fn assert_refused(o: &Output, says: &str) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(1), "stderr: {err}");
+    assert!(!err.contains("panicked") && !err.contains("backtrace"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.starts_with("tendon: "), "{err}");
+    assert!(err.contains(says), "expected {says:?} in {err}");
+}
+
+fn temp_file(name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("tendon-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write temp file");
+    path
+}
+
+#[test]
+fn fk_json_is_one_object_with_the_documented_fields() {
+    let o = tendon(&["fk", "--arm", "left", "--angles", "30,0,20,90,10,-45", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("JSON");
+    assert_eq!(v["arm"], "left");
+    assert_eq!(v["tool"], "grinder");
+    assert_eq!(v["shape"].as_array().map(Vec::len), Some(3));
+    assert_eq!(
+        v["shape"][2]["phi_deg"].as_f64().map(|p| (p + 45.0).abs() < 1e-9),
+        Some(true)
+    );
+    assert_eq!(v["cables"].as_array().map(Vec::len), Some(9));
+    assert_eq!(v["section_ends"].as_array().map(Vec::len), Some(3));
+    // The geometry it used is echoed.
+    assert_eq!(v["geometry"]["base"]["position_mm"][0], -80.0);
+    assert_eq!(v["geometry"]["sections"][0]["segments"], 14);
+    assert_eq!(v["geometry"]["sections"][2]["cable_angles_deg"][1], 120.0);
+    assert_eq!(v["geometry"]["tool_frame"]["position_mm"][2], 40.0);
+    // Degrees on the command line are the radians of the model.
+    let profile = Profile::builtin().expect("valid");
+    let arm = profile.arm("left").expect("left");
+    let shape = ArmShape::from_theta_phi([(rad(30.0), 0.0), (rad(20.0), rad(90.0)), (rad(10.0), rad(-45.0))]);
+    let expected = tool_pose(arm, &shape).translation.vector;
+    for k in 0..3 {
+        let got = v["tip"]["position_mm"][k].as_f64().expect("number");
+        assert!((got - expected[k]).abs() < 1e-9, "{got} vs {}", expected[k]);
+    }
+    // Every change is length minus straight, and counts follow the motor map.
+    for c in v["cables"].as_array().expect("cables") {
+        let (l, s, d) = (
+            c["length_mm"].as_f64(),
+            c["straight_mm"].as_f64(),
+            c["change_mm"].as_f64(),
+        );
+        let (Some(l), Some(s), Some(d)) = (l, s, d) else {
+            panic!("{c}")
+        };
+        assert!((l - s - d).abs() < 1e-9);
+        let counts = c["counts"].as_i64().expect("counts");
+        let expected_counts = (d * 16384.0 / (2.0 * std::f64::consts::PI * 10.0)).round() as i64;
+        assert_eq!(counts, expected_counts);
+    }
+}
+
+#[test]
+fn fk_straight_arm_text() {
+    let o = tendon(&["fk", "--arm", "right", "--angles", "0,0,0,0,0,0"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    // Right base at x = +80, 540 mm of arm plus the 30 mm gripper frame.
+    assert!(out.contains("x    80.000   y     0.000   z   570.000"), "{out}");
+    assert!(out.contains("arm right (gripper)"));
+}
+
+#[test]
+fn fk_accepts_negative_first_angle_values_as_numbers() {
+    // A negative theta is refused as out of range, not misread as a flag.
+    let o = tendon(&["fk", "--arm", "left", "--angles", "-5,0,0,0,0,0"]);
+    assert_refused(&o, "theta of section 1 (base) is -5 degrees");
+}
+
+#[test]
+fn fk_bad_input_is_one_line_and_exit_code_one() {
+    assert_refused(
+        &tendon(&["fk", "--arm", "middle", "--angles", "0,0,0,0,0,0"]),
+        "no arm named \"middle\"",
+    );
+    assert_refused(
+        &tendon(&["fk", "--arm", "left", "--angles", "0,0,0"]),
+        "expected 6 comma-separated angles",
+    );
+    assert_refused(
+        &tendon(&["fk", "--arm", "left", "--angles", "0,0,95,0,0,0"]),
+        "between 0 and 90 degrees",
+    );
+    assert_refused(
+        &tendon(&["fk", "--arm", "left", "--angles", "0,0,a,0,0,0"]),
+        "is not a number",
+    );
+    assert_refused(
+        &tendon(&[
+            "fk",
+            "--arm",
+            "left",
+            "--angles",
+            "0,0,0,0,0,0",
+            "--profile",
+            "/nonexistent.toml",
+        ]),
+        "cannot read profile /nonexistent.toml",
+    );
+}
+
+#[test]
+fn fk_with_a_broken_profile_names_file_and_line() {
+    let path = temp_file(
+        "broken.toml",
+        &BUILTIN_TEXT.replacen("segments = 12", "segments = 0", 1),
+    );
+    let shown = path.display().to_string();
+    let o = tendon(&["fk", "--arm", "left", "--angles", "0,0,0,0,0,0", "--profile", &shown]);
+    let line = BUILTIN_TEXT.lines().position(|l| l == "segments = 12").expect("line") + 1;
+    assert_refused(&o, &format!("{shown}:{line}:"));
+    assert!(stderr(&o).contains("section 2 (middle) / segments"));
+}
+
+#[test]
+fn check_accepts_the_shipped_profile_and_refuses_a_broken_one() {
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/ma2023.toml");
+    let o = tendon(&["check", shipped]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("ok: profile \"ma2023\", 2 arms, 20 motors"));
+
+    let broken = temp_file(
+        "two-problems.toml",
+        &BUILTIN_TEXT.replacen("length_mm = 210.0", "length_mm = -1", 2),
+    );
+    let o = tendon(&["check", shipped, &broken.display().to_string()]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr(&o);
+    assert_eq!(err.matches("length_mm: is -1 mm").count(), 2, "{err}");
+    assert!(err.contains("1 of 2 files refused"));
+}
+
+#[test]
+fn no_command_prints_both_arms_at_home() {
+    let o = tendon(&[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(
+        out.contains("arm left (grinder)") && out.contains("arm right (gripper)"),
+        "{out}"
+    );
+    assert!(out.contains("spindle on arm left: motor 20"));
+}
+
+#[test]
+fn malformed_command_line_is_exit_code_two() {
+    let o = tendon(&["fk", "--arm"]);
+    assert_eq!(o.status.code(), Some(2));
+}
