@@ -16,7 +16,7 @@
 //! grow with n.
 
 use crate::math::{Point, Pose, Rotation, Vec3, sinc, sinc_slope_over_z, so3_left_jacobian, tanc, tanc_slope_over_z};
-use crate::profile::{Arm, Section};
+use crate::profile::Arm;
 use crate::shape::{ArmShape, DOF, SECTIONS};
 use nalgebra::{Quaternion, SMatrix, Translation3, Vector2};
 
@@ -52,10 +52,8 @@ struct SectionSlopes {
     omega: [Vec3; 2],
 }
 
-fn section_slopes(section: &Section, uv: Vector2<f64>) -> SectionSlopes {
+fn section_slopes(big_l: f64, n: f64, uv: Vector2<f64>) -> SectionSlopes {
     let (u, v) = (uv.x, uv.y);
-    let n = f64::from(section.segments);
-    let big_l = section.length;
     let theta = uv.norm();
     let x = 0.5 * theta;
     let y = x / n;
@@ -123,7 +121,8 @@ pub fn pose_jacobian(arm: &Arm, shape: &ArmShape) -> PoseJacobian {
     let mut jacobian = PoseJacobian::zeros();
     let mut t = arm.t_robot_base;
     let slopes: [_; SECTIONS] = std::array::from_fn(|i| {
-        let s = section_slopes(&arm.sections[i], shape.uv(i));
+        let section = &arm.sections[i];
+        let s = section_slopes(section.length, f64::from(section.segments), shape.uv(i));
         let base = t;
         t *= s.pose;
         (base, t.translation.vector, s)
@@ -141,14 +140,61 @@ pub fn pose_jacobian(arm: &Arm, shape: &ArmShape) -> PoseJacobian {
     jacobian
 }
 
+/// The Jacobian of a disk centre's position (robot frame) with respect to the shape.
+pub type PointJacobian = SMatrix<f64, 3, DOF>;
+
+/// Where a disk sits: `section` (0 = base) and `segment`, the number of that
+/// section's segments below it (0 is the section's first disk).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DiskIndex {
+    pub section: usize,
+    pub segment: u32,
+}
+
+/// d(disk centre)/d(shape), analytic. The disk j segments into section i sits at
+/// the end of a section of j segments bent by j/n of section i's bend.
+pub fn disk_jacobian(arm: &Arm, shape: &ArmShape, disk: DiskIndex) -> PointJacobian {
+    let mut jacobian = PointJacobian::zeros();
+    let mut t = arm.t_robot_base;
+    let mut below = [(Pose::identity(), Vec3::zeros(), [Vec3::zeros(); 2], [Vec3::zeros(); 2]); SECTIONS];
+    for (s, section) in arm.sections.iter().enumerate().take(disk.section) {
+        let slopes = section_slopes(section.length, f64::from(section.segments), shape.uv(s));
+        let base = t;
+        t *= slopes.pose;
+        below[s] = (base, t.translation.vector, slopes.dp, slopes.omega);
+    }
+    let section = &arm.sections[disk.section];
+    let fraction = f64::from(disk.segment) / f64::from(section.segments);
+    let partial = section_slopes(
+        section.length * fraction,
+        f64::from(disk.segment),
+        shape.uv(disk.section) * fraction,
+    );
+    let centre = (t * partial.pose).translation.vector;
+    for (s, (base, end, dp, omega)) in below.iter().enumerate().take(disk.section) {
+        for k in 0..2 {
+            let w = base.rotation * omega[k];
+            let column = base.rotation * dp[k] + w.cross(&(centre - end));
+            jacobian.column_mut(2 * s + k).copy_from(&column);
+        }
+    }
+    if disk.segment > 0 {
+        for k in 0..2 {
+            let column = t.rotation * partial.dp[k] * fraction;
+            jacobian.column_mut(2 * disk.section + k).copy_from(&column);
+        }
+    }
+    jacobian
+}
+
 /// One disk of the backbone, for drawing and for collision checks.
 #[derive(Debug, Clone, Copy)]
 pub struct Disk {
     /// The disk's centre and orientation in the robot frame.
     pub t_robot_disk: Pose,
     pub radius: f64,
-    /// The section it belongs to (0 = base).
-    pub section: usize,
+    /// Where it sits along the arm.
+    pub index: DiskIndex,
 }
 
 impl Disk {
@@ -165,7 +211,7 @@ pub fn disks(arm: &Arm, shape: &ArmShape) -> Vec<Disk> {
     out.push(Disk {
         t_robot_disk: arm.t_robot_base,
         radius: arm.sections[0].disk_radius,
-        section: 0,
+        index: DiskIndex { section: 0, segment: 0 },
     });
     let mut t = arm.t_robot_base;
     for (i, section) in arm.sections.iter().enumerate() {
@@ -174,10 +220,11 @@ pub fn disks(arm: &Arm, shape: &ArmShape) -> Vec<Disk> {
         for j in 1..=section.segments {
             let fraction = f64::from(j) / n;
             let pose = section_pose(section.length * fraction, f64::from(j), uv * fraction);
+            let index = DiskIndex { section: i, segment: j };
             out.push(Disk {
                 t_robot_disk: t * pose,
                 radius: section.disk_radius,
-                section: i,
+                index,
             });
         }
         t *= section_pose(section.length, n, uv);

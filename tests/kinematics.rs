@@ -7,7 +7,7 @@ use nalgebra::{Unit, Vector2, Vector6};
 use proptest::prelude::*;
 use std::f64::consts::PI;
 use tendon::cables::{cable_jacobian, cable_lengths, section_crossing, straight_lengths};
-use tendon::kinematics::{disks, forward, pose_jacobian, section_pose, tool_pose};
+use tendon::kinematics::{disk_jacobian, disks, forward, pose_jacobian, section_pose, tool_pose};
 use tendon::math::{Pose, Rotation, Vec3};
 use tendon::motors::{arm_motors, from_counts, to_counts};
 use tendon::profile::{Arm, Cable, Profile, Section};
@@ -120,6 +120,24 @@ proptest! {
     }
 
     #[test]
+    fn disk_jacobians_match_central_differences(shape in shape_strategy()) {
+        let profile = profile();
+        let arm = left(&profile);
+        let h = 1e-6;
+        let all = disks(arm, &shape);
+        for k in [0, 1, 7, 14, 15, 20, 26, 27, 36] {
+            let analytic = disk_jacobian(arm, &shape, all[k].index);
+            for j in 0..DOF {
+                let step = Vector6::ith(j, h);
+                let plus = disks(arm, &ArmShape(shape.0 + step))[k].centre();
+                let minus = disks(arm, &ArmShape(shape.0 - step))[k].centre();
+                let column = (plus - minus) / (2.0 * h);
+                assert_relative_eq!(analytic.column(j).into_owned(), column, epsilon = 1e-6);
+            }
+        }
+    }
+
+    #[test]
     fn disk_centres_follow_the_segment_product(shape in shape_strategy()) {
         let profile = profile();
         let arm = left(&profile);
@@ -134,7 +152,7 @@ proptest! {
                 t *= one;
                 k += 1;
                 assert_poses_close(&all[k].t_robot_disk, &t, 1e-9, 1e-12);
-                assert_eq!(all[k].section, i);
+                assert_eq!(all[k].index.section, i);
             }
         }
         assert_eq!(k + 1, all.len());
