@@ -57,7 +57,8 @@ fn fk_json_is_one_object_with_the_documented_fields() {
     // The geometry it used is echoed.
     assert_eq!(v["geometry"]["base"]["position_mm"][0], -80.0);
     assert_eq!(v["geometry"]["sections"][0]["segments"], 14);
-    assert_eq!(v["geometry"]["sections"][2]["cable_angles_deg"][1], 120.0);
+    let angle = v["geometry"]["sections"][2]["cable_angles_deg"][1].as_f64().expect("number");
+    assert!((angle - 120.0).abs() < 1e-9, "{angle}");
     assert_eq!(v["geometry"]["tool_frame"]["position_mm"][2], 40.0);
     // Degrees on the command line are the radians of the model.
     let profile = Profile::builtin().expect("valid");

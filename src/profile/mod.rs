@@ -31,6 +31,8 @@ pub struct Profile {
     pub source: String,
     /// Diameter of every cable hole, for the overlap check.
     pub cable_hole_diameter: f64,
+    /// Least gap kept between the disks of the two arms, mm.
+    pub clearance_margin: f64,
     pub arms: Vec<Arm>,
     /// Position-controlled motors (cables and gripper), by ascending id.
     pub motors: Vec<Motor>,

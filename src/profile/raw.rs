@@ -11,6 +11,7 @@ pub struct RawProfile {
     #[serde(default)]
     pub description: String,
     pub cable_hole_diameter_mm: Spanned<f64>,
+    pub clearance_margin_mm: Spanned<f64>,
     pub arms: Spanned<Vec<Spanned<RawArm>>>,
     pub motors: Spanned<Vec<Spanned<RawMotor>>>,
     pub gripper: Option<Spanned<RawGripper>>,

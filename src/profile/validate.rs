@@ -93,6 +93,7 @@ pub(super) fn validate(raw: RawProfile, text: &str, source: &str) -> Result<Prof
         c.refuse(raw.name.span(), "name", Problem::Empty);
     }
     let hole = c.positive(&raw.cable_hole_diameter_mm, "cable_hole_diameter_mm", "mm");
+    let clearance_margin = c.within(&raw.clearance_margin_mm, "clearance_margin_mm", 0.0, 100.0, "mm");
     let motors = motors(&mut c, &raw.motors);
     let mut usage = Usage::new();
 
@@ -153,6 +154,7 @@ pub(super) fn validate(raw: RawProfile, text: &str, source: &str) -> Result<Prof
         description: raw.description,
         source: source.to_string(),
         cable_hole_diameter: hole,
+        clearance_margin,
         arms,
         motors,
         gripper,
