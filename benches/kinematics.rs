@@ -9,9 +9,7 @@ use tendon::profile::Profile;
 use tendon::shape::ArmShape;
 
 fn model(c: &mut Criterion) {
-    let Ok(profile) = Profile::builtin() else {
-        panic!("the built-in profile is valid")
-    };
+    let Ok(profile) = Profile::builtin() else { panic!("the built-in profile is valid") };
     let arm = &profile.arms[0];
     let shape = ArmShape::from_theta_phi([(0.6, 0.3), (0.4, -1.2), (0.9, 2.4)]);
 
@@ -22,15 +20,9 @@ fn model(c: &mut Criterion) {
             (frames.tool, lengths)
         })
     });
-    c.bench_function("pose_jacobian", |b| {
-        b.iter(|| pose_jacobian(black_box(arm), black_box(&shape)))
-    });
-    c.bench_function("cable_jacobian", |b| {
-        b.iter(|| cable_jacobian(black_box(arm), black_box(&shape)))
-    });
-    c.bench_function("disk_centres_37_disks", |b| {
-        b.iter(|| disks(black_box(arm), black_box(&shape)))
-    });
+    c.bench_function("pose_jacobian", |b| b.iter(|| pose_jacobian(black_box(arm), black_box(&shape))));
+    c.bench_function("cable_jacobian", |b| b.iter(|| cable_jacobian(black_box(arm), black_box(&shape))));
+    c.bench_function("disk_centres_37_disks", |b| b.iter(|| disks(black_box(arm), black_box(&shape))));
 }
 
 criterion_group!(benches, model);

@@ -76,11 +76,7 @@ fn section_slopes(big_l: f64, n: f64, uv: Vector2<f64>) -> SectionSlopes {
     // w = (-v, u, 0): dw/du = (0, 1, 0), dw/dv = (-1, 0, 0).
     let jl = so3_left_jacobian(&Vec3::new(-v, u, 0.0));
     let omega = [jl.column(1).into_owned(), -jl.column(0).into_owned()];
-    SectionSlopes {
-        pose: section_pose(big_l, n, uv),
-        dp,
-        omega,
-    }
+    SectionSlopes { pose: section_pose(big_l, n, uv), dp, omega }
 }
 
 /// Frames along one arm, all in the robot frame.
@@ -104,11 +100,7 @@ pub fn forward(arm: &Arm, shape: &ArmShape) -> ArmFrames {
         t *= section_pose(section.length, f64::from(section.segments), shape.uv(i));
         section_end[i] = t;
     }
-    ArmFrames {
-        section_base,
-        section_end,
-        tool: t * arm.t_tip_tool,
-    }
+    ArmFrames { section_base, section_end, tool: t * arm.t_tip_tool }
 }
 
 /// The tool pose in the robot frame.
@@ -165,11 +157,7 @@ pub fn disk_jacobian(arm: &Arm, shape: &ArmShape, disk: DiskIndex) -> PointJacob
     }
     let section = &arm.sections[disk.section];
     let fraction = f64::from(disk.segment) / f64::from(section.segments);
-    let partial = section_slopes(
-        section.length * fraction,
-        f64::from(disk.segment),
-        shape.uv(disk.section) * fraction,
-    );
+    let partial = section_slopes(section.length * fraction, f64::from(disk.segment), shape.uv(disk.section) * fraction);
     let centre = (t * partial.pose).translation.vector;
     for (s, (base, end, dp, omega)) in below.iter().enumerate().take(disk.section) {
         for k in 0..2 {
@@ -221,11 +209,7 @@ pub fn disks(arm: &Arm, shape: &ArmShape) -> Vec<Disk> {
             let fraction = f64::from(j) / n;
             let pose = section_pose(section.length * fraction, f64::from(j), uv * fraction);
             let index = DiskIndex { section: i, segment: j };
-            out.push(Disk {
-                t_robot_disk: t * pose,
-                radius: section.disk_radius,
-                index,
-            });
+            out.push(Disk { t_robot_disk: t * pose, radius: section.disk_radius, index });
         }
         t *= section_pose(section.length, n, uv);
     }

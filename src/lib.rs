@@ -7,6 +7,7 @@
 
 pub mod cables;
 pub mod cli;
+pub mod ik;
 pub mod kinematics;
 pub mod math;
 pub mod motors;

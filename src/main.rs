@@ -7,7 +7,10 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => code,
         Err(error) => {
-            eprintln!("tendon: {error:#}");
+            // One line per problem, each prefixed, so a list of profile problems reads alike.
+            for line in format!("{error:#}").lines() {
+                eprintln!("tendon: {line}");
+            }
             ExitCode::from(1)
         }
     }

@@ -32,14 +32,7 @@ pub fn sinc_slope_over_z(z: f64) -> f64 {
         // sum over k >= 1 of (-1)^k 2k / (2k+1)! z^(2k-2)
         series(
             z * z,
-            &[
-                -1.0 / 3.0,
-                1.0 / 30.0,
-                -1.0 / 840.0,
-                1.0 / 45_360.0,
-                -1.0 / 3_991_680.0,
-                12.0 / 6_227_020_800.0,
-            ],
+            &[-1.0 / 3.0, 1.0 / 30.0, -1.0 / 840.0, 1.0 / 45_360.0, -1.0 / 3_991_680.0, 12.0 / 6_227_020_800.0],
         )
     } else {
         (z * z.cos() - z.sin()) / (z * z * z)
@@ -80,14 +73,7 @@ pub fn one_minus_sinc_over_z2(z: f64) -> f64 {
         // sum over k >= 1 of (-1)^(k+1) z^(2k-2) / (2k+1)!
         series(
             z * z,
-            &[
-                1.0 / 6.0,
-                -1.0 / 120.0,
-                1.0 / 5_040.0,
-                -1.0 / 362_880.0,
-                1.0 / 39_916_800.0,
-                -1.0 / 6_227_020_800.0,
-            ],
+            &[1.0 / 6.0, -1.0 / 120.0, 1.0 / 5_040.0, -1.0 / 362_880.0, 1.0 / 39_916_800.0, -1.0 / 6_227_020_800.0],
         )
     } else {
         (z - z.sin()) / (z * z * z)
@@ -152,11 +138,7 @@ mod tests {
         for z in [0.01, 0.1, 0.2, 0.3, 0.7, 1.2] {
             assert_relative_eq!(sinc_slope_over_z(z), slope(sinc, z) / z, max_relative = 1e-6);
             assert_relative_eq!(tanc_slope_over_z(z), slope(tanc, z) / z, max_relative = 1e-6);
-            assert_relative_eq!(
-                one_minus_sinc_over_z2(z),
-                (1.0 - sinc(z)) / (z * z),
-                max_relative = 1e-6
-            );
+            assert_relative_eq!(one_minus_sinc_over_z2(z), (1.0 - sinc(z)) / (z * z), max_relative = 1e-6);
         }
     }
 
@@ -178,10 +160,6 @@ mod tests {
         let dr = (r(w + dir * h) - r(w - dir * h)) / (2.0 * h);
         let omega = dr * r(w).transpose();
         let expected = so3_left_jacobian(&w) * dir;
-        assert_relative_eq!(
-            Vec3::new(omega[(2, 1)], omega[(0, 2)], omega[(1, 0)]),
-            expected,
-            epsilon = 1e-8
-        );
+        assert_relative_eq!(Vec3::new(omega[(2, 1)], omega[(0, 2)], omega[(1, 0)]), expected, epsilon = 1e-8);
     }
 }

@@ -54,10 +54,11 @@ impl ArmShape {
     pub fn phi(&self, i: usize) -> f64 {
         let uv = self.uv(i);
         if uv.norm_squared() == 0.0 {
-            0.0
-        } else {
-            uv.y.atan2(uv.x)
+            return 0.0;
         }
+        // atan2 gives -pi for v = -0.0 and near-pi rounding below; keep (-pi, pi].
+        let phi = uv.y.atan2(uv.x);
+        if phi <= -PI + 1e-12 { phi + 2.0 * PI } else { phi }
     }
 
     /// Phase angle of section `i` unwrapped against `previous`, so that a readout

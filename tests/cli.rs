@@ -8,10 +8,7 @@ use tendon::profile::{BUILTIN_TEXT, Profile};
 use tendon::shape::ArmShape;
 
 fn tendon(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tendon"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
+    Command::new(env!("CARGO_BIN_EXE_tendon")).args(args).output().expect("the binary runs")
 }
 
 fn stdout(o: &Output) -> String {
@@ -48,10 +45,7 @@ fn fk_json_is_one_object_with_the_documented_fields() {
     assert_eq!(v["arm"], "left");
     assert_eq!(v["tool"], "grinder");
     assert_eq!(v["shape"].as_array().map(Vec::len), Some(3));
-    assert_eq!(
-        v["shape"][2]["phi_deg"].as_f64().map(|p| (p + 45.0).abs() < 1e-9),
-        Some(true)
-    );
+    assert_eq!(v["shape"][2]["phi_deg"].as_f64().map(|p| (p + 45.0).abs() < 1e-9), Some(true));
     assert_eq!(v["cables"].as_array().map(Vec::len), Some(9));
     assert_eq!(v["section_ends"].as_array().map(Vec::len), Some(3));
     // The geometry it used is echoed.
@@ -71,14 +65,8 @@ fn fk_json_is_one_object_with_the_documented_fields() {
     }
     // Every change is length minus straight, and counts follow the motor map.
     for c in v["cables"].as_array().expect("cables") {
-        let (l, s, d) = (
-            c["length_mm"].as_f64(),
-            c["straight_mm"].as_f64(),
-            c["change_mm"].as_f64(),
-        );
-        let (Some(l), Some(s), Some(d)) = (l, s, d) else {
-            panic!("{c}")
-        };
+        let (l, s, d) = (c["length_mm"].as_f64(), c["straight_mm"].as_f64(), c["change_mm"].as_f64());
+        let (Some(l), Some(s), Some(d)) = (l, s, d) else { panic!("{c}") };
         assert!((l - s - d).abs() < 1e-9);
         let counts = c["counts"].as_i64().expect("counts");
         let expected_counts = (d * 16384.0 / (2.0 * std::f64::consts::PI * 10.0)).round() as i64;
@@ -105,42 +93,19 @@ fn fk_accepts_negative_first_angle_values_as_numbers() {
 
 #[test]
 fn fk_bad_input_is_one_line_and_exit_code_one() {
+    assert_refused(&tendon(&["fk", "--arm", "middle", "--angles", "0,0,0,0,0,0"]), "no arm named \"middle\"");
+    assert_refused(&tendon(&["fk", "--arm", "left", "--angles", "0,0,0"]), "expected 6 comma-separated angles");
+    assert_refused(&tendon(&["fk", "--arm", "left", "--angles", "0,0,95,0,0,0"]), "between 0 and 90 degrees");
+    assert_refused(&tendon(&["fk", "--arm", "left", "--angles", "0,0,a,0,0,0"]), "is not a number");
     assert_refused(
-        &tendon(&["fk", "--arm", "middle", "--angles", "0,0,0,0,0,0"]),
-        "no arm named \"middle\"",
-    );
-    assert_refused(
-        &tendon(&["fk", "--arm", "left", "--angles", "0,0,0"]),
-        "expected 6 comma-separated angles",
-    );
-    assert_refused(
-        &tendon(&["fk", "--arm", "left", "--angles", "0,0,95,0,0,0"]),
-        "between 0 and 90 degrees",
-    );
-    assert_refused(
-        &tendon(&["fk", "--arm", "left", "--angles", "0,0,a,0,0,0"]),
-        "is not a number",
-    );
-    assert_refused(
-        &tendon(&[
-            "fk",
-            "--arm",
-            "left",
-            "--angles",
-            "0,0,0,0,0,0",
-            "--profile",
-            "/nonexistent.toml",
-        ]),
+        &tendon(&["fk", "--arm", "left", "--angles", "0,0,0,0,0,0", "--profile", "/nonexistent.toml"]),
         "cannot read profile /nonexistent.toml",
     );
 }
 
 #[test]
 fn fk_with_a_broken_profile_names_file_and_line() {
-    let path = temp_file(
-        "broken.toml",
-        &BUILTIN_TEXT.replacen("segments = 12", "segments = 0", 1),
-    );
+    let path = temp_file("broken.toml", &BUILTIN_TEXT.replacen("segments = 12", "segments = 0", 1));
     let shown = path.display().to_string();
     let o = tendon(&["fk", "--arm", "left", "--angles", "0,0,0,0,0,0", "--profile", &shown]);
     let line = BUILTIN_TEXT.lines().position(|l| l == "segments = 12").expect("line") + 1;
@@ -153,12 +118,9 @@ fn check_accepts_the_shipped_profile_and_refuses_a_broken_one() {
     let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/ma2023.toml");
     let o = tendon(&["check", shipped]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stdout(&o).contains("ok: profile \"ma2023\", 2 arms, 20 motors"));
+    assert!(stdout(&o).contains("ok: profile \"ma2023\", 2 arms, 19 position motors and a spindle"));
 
-    let broken = temp_file(
-        "two-problems.toml",
-        &BUILTIN_TEXT.replacen("length_mm = 210.0", "length_mm = -1", 2),
-    );
+    let broken = temp_file("two-problems.toml", &BUILTIN_TEXT.replacen("length_mm = 210.0", "length_mm = -1", 2));
     let o = tendon(&["check", shipped, &broken.display().to_string()]);
     assert_eq!(o.status.code(), Some(1));
     let err = stderr(&o);
@@ -171,10 +133,7 @@ fn no_command_prints_both_arms_at_home() {
     let o = tendon(&[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
-    assert!(
-        out.contains("arm left (grinder)") && out.contains("arm right (gripper)"),
-        "{out}"
-    );
+    assert!(out.contains("arm left (grinder)") && out.contains("arm right (gripper)"), "{out}");
     assert!(out.contains("spindle on arm left: motor 20"));
 }
 

@@ -26,10 +26,7 @@ fn left(profile: &Profile) -> &Arm {
 fn segment(d: f64, theta: f64, phi: f64, n: u32) -> Pose {
     let axis = Unit::new_normalize(Vec3::new(-phi.sin(), phi.cos(), 0.0));
     let half = Pose::translation(0.0, 0.0, d / 2.0);
-    half * Pose::from_parts(
-        Default::default(),
-        Rotation::from_axis_angle(&axis, theta / f64::from(n)),
-    ) * half
+    half * Pose::from_parts(Default::default(), Rotation::from_axis_angle(&axis, theta / f64::from(n))) * half
 }
 
 /// Seed eq. (3): the literal product of every segment of every section.
@@ -70,11 +67,7 @@ fn shape_strategy() -> impl Strategy<Value = ArmShape> {
 
 fn assert_poses_close(a: &Pose, b: &Pose, mm: f64, rad: f64) {
     assert_relative_eq!(a.translation.vector, b.translation.vector, epsilon = mm);
-    assert!(
-        a.rotation.angle_to(&b.rotation) < rad,
-        "rotations differ by {}",
-        a.rotation.angle_to(&b.rotation)
-    );
+    assert!(a.rotation.angle_to(&b.rotation) < rad, "rotations differ by {}", a.rotation.angle_to(&b.rotation));
 }
 
 proptest! {
@@ -193,23 +186,13 @@ fn numeric_pose_jacobian(arm: &Arm, shape: &ArmShape) -> nalgebra::SMatrix<f64, 
 fn many_segments_approach_the_continuous_arc() {
     let length = 180.0;
     let segments = 20_000u32;
-    let section = Section {
-        length,
-        segments,
-        disk_radius: 20.0,
-        hinge_width: 5.0,
-        hinge_thickness: 1.0,
-        theta_max: PI / 2.0,
-    };
+    let section =
+        Section { length, segments, disk_radius: 20.0, hinge_width: 5.0, hinge_thickness: 1.0, theta_max: PI / 2.0 };
     for (theta, phi) in [(0.3, 0.0), (1.2, 2.0), (PI / 2.0, -2.5), (1e-3, 1.0)] {
         let uv = Vector2::new(theta * f64::cos(phi), theta * f64::sin(phi));
         let p = section_pose(length, f64::from(segments), uv).translation.vector;
-        let arc = (length / theta)
-            * Vec3::new(
-                (1.0 - theta.cos()) * phi.cos(),
-                (1.0 - theta.cos()) * phi.sin(),
-                theta.sin(),
-            );
+        let arc =
+            (length / theta) * Vec3::new((1.0 - theta.cos()) * phi.cos(), (1.0 - theta.cos()) * phi.sin(), theta.sin());
         // The segment chain cuts the arc's corners by O(d^2) per unit length.
         assert_relative_eq!(p, arc, epsilon = 1e-5);
         for beta in [0.0, 1.0, 2.5, -2.0] {
@@ -261,10 +244,7 @@ fn no_nan_at_or_near_zero_bending_and_jacobians_stay_right() {
             assert!(frames.tool.rotation.coords.iter().all(|v| v.is_finite()));
             let jp = pose_jacobian(arm, &shape);
             let jc = cable_jacobian(arm, &shape);
-            assert!(
-                jp.iter().chain(jc.iter()).all(|v| v.is_finite()),
-                "NaN at theta = {tiny}"
-            );
+            assert!(jp.iter().chain(jc.iter()).all(|v| v.is_finite()), "NaN at theta = {tiny}");
             // Central differences straddle the straight arm here: they stay valid
             // because the model is smooth in (u, v) through it.
             assert_relative_eq!(jp, numeric_pose_jacobian(arm, &shape), epsilon = 1e-6);
@@ -305,12 +285,7 @@ fn bending_the_base_section_changes_the_outer_sections_cables() {
         // the continuum value -r theta cos(beta - phi); the discrete chain also
         // shortens the backbone by about L theta^2 / (8 n^2) = 0.03 mm here.
         let continuum = -cable.radius * 0.5 * (cable.angle - 0.3).cos();
-        assert!(
-            change[c].abs() > 0.1,
-            "cable {c} (section {}) did not change: {}",
-            cable.section,
-            change[c]
-        );
+        assert!(change[c].abs() > 0.1, "cable {c} (section {}) did not change: {}", cable.section, change[c]);
         assert_relative_eq!(change[c], continuum, epsilon = 0.05);
     }
     // The tip section bent alone leaves the inner sections' cables alone.

@@ -11,9 +11,7 @@ fn edited(edits: &[(&str, &str)]) -> (String, usize) {
     let mut text = BUILTIN_TEXT.to_string();
     let mut line = 0;
     for (from, to) in edits {
-        let at = text
-            .find(from)
-            .unwrap_or_else(|| panic!("the shipped profile has no {from:?}"));
+        let at = text.find(from).unwrap_or_else(|| panic!("the shipped profile has no {from:?}"));
         if line == 0 {
             line = text[..at].matches('\n').count() + 1;
         }
@@ -56,25 +54,14 @@ fn the_shipped_profile_is_valid_and_is_the_paper_prototype() {
     assert_eq!(profile.gripper.as_ref().map(|g| g.motor), Some(19));
     assert_eq!(profile.spindle.as_ref().map(|s| s.motor), Some(20));
     // The file on disk is the one built in.
-    let on_disk = Profile::load(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/profiles/ma2023.toml"
-    )));
+    let on_disk = Profile::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/ma2023.toml")));
     assert!(on_disk.is_ok(), "{:?}", on_disk.err());
 }
 
 #[test]
 fn unknown_field_names_the_line_and_the_field() {
     let (error, line) = refused(&[("hinge_width_mm = 6.0", "hinge_widht_mm = 6.0")]);
-    let ProfileError::Syntax {
-        line: at,
-        message,
-        path,
-        ..
-    } = &error
-    else {
-        panic!("{error:?}")
-    };
+    let ProfileError::Syntax { line: at, message, path, .. } = &error else { panic!("{error:?}") };
     assert_eq!((*at, path.as_str()), (line, FILE));
     assert!(message.contains("unknown field `hinge_widht_mm`"), "{message}");
     assert!(error.to_string().starts_with(&format!("{FILE}:{line}:")), "{error}");
@@ -83,9 +70,7 @@ fn unknown_field_names_the_line_and_the_field() {
 #[test]
 fn missing_field_is_named() {
     let (error, _) = refused(&[("segments = 14\n", "")]);
-    let ProfileError::Syntax { message, .. } = &error else {
-        panic!("{error:?}")
-    };
+    let ProfileError::Syntax { message, .. } = &error else { panic!("{error:?}") };
     assert!(message.contains("missing field `segments`"), "{message}");
 }
 
@@ -97,9 +82,7 @@ fn wrong_type_and_bad_syntax_and_unknown_tool_are_syntax_errors() {
         ("tool = \"grinder\"", "tool = \"laser\"", "laser"),
     ] {
         let (error, line) = refused(&[(from, to)]);
-        let ProfileError::Syntax { line: at, message, .. } = &error else {
-            panic!("{error:?}")
-        };
+        let ProfileError::Syntax { line: at, message, .. } = &error else { panic!("{error:?}") };
         assert_eq!(*at, line, "{error}");
         assert!(message.contains(says), "{message}");
     }
@@ -110,13 +93,7 @@ fn negative_length_is_refused_at_its_line() {
     let (error, line) = refused(&[("length_mm = 210.0", "length_mm = -210.0")]);
     let (field, problem) = problem_at(&error, line);
     assert_eq!(field, "arm \"left\" / section 1 (base) / length_mm");
-    assert_eq!(
-        problem,
-        Problem::NotPositive {
-            value: -210.0,
-            unit: "mm"
-        }
-    );
+    assert_eq!(problem, Problem::NotPositive { value: -210.0, unit: "mm" });
     let text = error.to_string();
     assert!(text.contains(&format!("{FILE}:{line}:")), "{text}");
     assert!(text.contains("is -210 mm; it must be greater than zero"), "{text}");
@@ -134,18 +111,7 @@ fn not_a_number_is_refused() {
 fn bending_limit_outside_its_range() {
     let (error, line) = refused(&[("theta_max_deg = 90.0", "theta_max_deg = 200.0")]);
     let (_, problem) = problem_at(&error, line);
-    assert!(
-        matches!(
-            problem,
-            Problem::OutOfRange {
-                value: 200.0,
-                min: 0.0,
-                max: 179.0,
-                ..
-            }
-        ),
-        "{problem:?}"
-    );
+    assert!(matches!(problem, Problem::OutOfRange { value: 200.0, min: 0.0, max: 179.0, .. }), "{problem:?}");
 }
 
 #[test]
@@ -155,10 +121,7 @@ fn two_cables_on_one_motor() {
     assert!(problems.iter().any(|p| p.line == line
         && matches!(&p.problem, Problem::MotorUsedTwice { motor: 1, first } if first == "arm \"left\" section 1 cable 1")));
     // The motor that lost its cable is reported too.
-    assert!(
-        problems.iter().any(|p| p.problem == Problem::MotorUnused { motor: 6 }),
-        "{error}"
-    );
+    assert!(problems.iter().any(|p| p.problem == Problem::MotorUnused { motor: 6 }), "{error}");
 }
 
 #[test]
@@ -172,18 +135,10 @@ fn motor_not_in_the_map() {
 fn overlapping_holes() {
     // Move the left tip section's holes next to the base section's.
     let (error, line) = refused(&[
-        (
-            "cable_angles_deg = [0.0, 120.0, 240.0]",
-            "cable_angles_deg = [80.0, 200.0, 320.0]",
-        ),
+        ("cable_angles_deg = [0.0, 120.0, 240.0]", "cable_angles_deg = [80.0, 200.0, 320.0]"),
         ("cable_radius_mm = 15.0", "cable_radius_mm = 17.0"),
     ]);
-    let overlaps: Vec<_> = error
-        .problems()
-        .iter()
-        .filter(|p| p.line == line)
-        .map(|p| p.problem.clone())
-        .collect();
+    let overlaps: Vec<_> = error.problems().iter().filter(|p| p.line == line).map(|p| p.problem.clone()).collect();
     assert_eq!(overlaps.len(), 3, "{error}");
     assert!(matches!(&overlaps[0], Problem::HolesOverlap { other, distance_mm, .. }
         if other == "section 1 cable 1" && (distance_mm - 1.0).abs() < 1e-9));
@@ -193,25 +148,13 @@ fn overlapping_holes() {
 fn hole_outside_the_disk() {
     let (error, line) = refused(&[("cable_radius_mm = 15.0", "cable_radius_mm = 19.5")]);
     let (_, problem) = problem_at(&error, line);
-    assert!(
-        matches!(
-            problem,
-            Problem::HoleOutsideDisk {
-                section: 3,
-                disk_radius_mm: 20.0,
-                ..
-            }
-        ),
-        "{problem:?}"
-    );
+    assert!(matches!(problem, Problem::HoleOutsideDisk { section: 3, disk_radius_mm: 20.0, .. }), "{problem:?}");
 }
 
 #[test]
 fn cables_not_120_degrees_apart() {
-    let (error, line) = refused(&[(
-        "cable_angles_deg = [0.0, 120.0, 240.0]",
-        "cable_angles_deg = [0.0, 120.0, 250.0]",
-    )]);
+    let (error, line) =
+        refused(&[("cable_angles_deg = [0.0, 120.0, 240.0]", "cable_angles_deg = [0.0, 120.0, 250.0]")]);
     let (_, problem) = problem_at(&error, line);
     assert!(matches!(problem, Problem::CablesNotEvenlySpaced { .. }), "{problem:?}");
 }
@@ -221,16 +164,9 @@ fn disks_that_would_touch_at_the_bending_limit() {
     // A 30 mm base section of 14 disks 46 mm wide cannot bend 90 degrees.
     let (text, _) = edited(&[("length_mm = 210.0", "length_mm = 30.0")]);
     let error = Profile::from_toml(&text, FILE).expect_err("refused");
-    let touch = error
-        .problems()
-        .iter()
-        .find(|p| matches!(p.problem, Problem::DisksTouch { .. }));
+    let touch = error.problems().iter().find(|p| matches!(p.problem, Problem::DisksTouch { .. }));
     let Some(touch) = touch else { panic!("{error}") };
-    assert!(
-        touch.field.ends_with("section 1 (base) / theta_max_deg"),
-        "{}",
-        touch.field
-    );
+    assert!(touch.field.ends_with("section 1 (base) / theta_max_deg"), "{}", touch.field);
     assert!(error.to_string().contains("lower theta_max_deg or use more segments"));
 }
 
@@ -238,45 +174,25 @@ fn disks_that_would_touch_at_the_bending_limit() {
 fn motor_direction_and_travel() {
     let first_motor = "direction = 1, travel_mm = [-40.0, 40.0]";
     let (error, line) = refused(&[(first_motor, "direction = 2, travel_mm = [5.0, 40.0]")]);
-    let at: Vec<_> = error
-        .problems()
-        .iter()
-        .filter(|p| p.line == line)
-        .map(|p| p.problem.clone())
-        .collect();
+    let at: Vec<_> = error.problems().iter().filter(|p| p.line == line).map(|p| p.problem.clone()).collect();
     assert!(at.contains(&Problem::NotADirection { value: 2 }), "{error}");
-    assert!(
-        at.contains(&Problem::TravelExcludesStraight { min: 5.0, max: 40.0 }),
-        "{error}"
-    );
+    assert!(at.contains(&Problem::TravelExcludesStraight { min: 5.0, max: 40.0 }), "{error}");
 }
 
 #[test]
 fn duplicate_arm_names_and_a_gripper_on_a_missing_arm() {
     let (error, line) = refused(&[("name = \"right\"", "name = \"left\"")]);
     let problems = error.problems();
-    assert!(
-        problems
-            .iter()
-            .any(|p| p.line == line && p.problem == Problem::DuplicateArm { name: "left".into() })
-    );
+    assert!(problems.iter().any(|p| p.line == line && p.problem == Problem::DuplicateArm { name: "left".into() }));
     // The gripper's arm "right" is gone now.
-    assert!(
-        problems
-            .iter()
-            .any(|p| matches!(&p.problem, Problem::UnknownArm { name, .. } if name == "right"))
-    );
+    assert!(problems.iter().any(|p| matches!(&p.problem, Problem::UnknownArm { name, .. } if name == "right")));
 }
 
 #[test]
 fn spindle_on_the_gripper_arm_and_on_a_taken_motor() {
     let (error, _) = refused(&[("arm = \"left\"\nmotor = 20", "arm = \"right\"\nmotor = 19")]);
     let problems = error.problems();
-    assert!(
-        problems
-            .iter()
-            .any(|p| matches!(&p.problem, Problem::WrongTool { carries, .. } if carries == "gripper"))
-    );
+    assert!(problems.iter().any(|p| matches!(&p.problem, Problem::WrongTool { carries, .. } if carries == "gripper")));
     assert!(
         problems
             .iter()
@@ -292,26 +208,16 @@ fn an_arm_needs_three_sections() {
     text.replace_range(start..end, "");
     let error = Profile::from_toml(&text, FILE).expect_err("refused");
     let problems = error.problems();
-    assert!(problems.iter().any(|p| p.problem
-        == Problem::WrongCount {
-            expected: 3,
-            found: 2,
-            what: "sections"
-        }));
+    assert!(problems.iter().any(|p| p.problem == Problem::WrongCount { expected: 3, found: 2, what: "sections" }));
     for motor in [7, 8, 9] {
-        assert!(
-            problems.iter().any(|p| p.problem == Problem::MotorUnused { motor }),
-            "{error}"
-        );
+        assert!(problems.iter().any(|p| p.problem == Problem::MotorUnused { motor }), "{error}");
     }
 }
 
 #[test]
 fn home_shape_beyond_the_bending_limit() {
-    let (error, line) = refused(&[(
-        "home_deg = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
-        "home_deg = [0.0, 0.0, 95.0, 0.0, 0.0, 0.0]",
-    )]);
+    let (error, line) =
+        refused(&[("home_deg = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "home_deg = [0.0, 0.0, 95.0, 0.0, 0.0, 0.0]")]);
     let (field, problem) = problem_at(&error, line);
     assert!(field.ends_with("home_deg / theta of section 2"), "{field}");
     assert!(matches!(problem, Problem::OutOfRange { value: 95.0, .. }));

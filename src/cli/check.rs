@@ -17,11 +17,12 @@ pub fn run(args: &CheckArgs) -> ExitCode {
     for path in &args.files {
         match Profile::load(path) {
             Ok(profile) => println!(
-                "{}: ok: profile \"{}\", {} arms, {} motors",
+                "{}: ok: profile \"{}\", {} arms, {} position motors{}",
                 path.display(),
                 profile.name,
                 profile.arms.len(),
-                profile.motors.len() + usize::from(profile.spindle.is_some())
+                profile.motors.len(),
+                if profile.spindle.is_some() { " and a spindle" } else { "" }
             ),
             Err(error) => {
                 refused += 1;

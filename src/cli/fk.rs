@@ -28,11 +28,7 @@ pub struct FkArgs {
 pub fn run(args: &FkArgs) -> anyhow::Result<ExitCode> {
     let profile = Profile::load_or_builtin(args.profile.as_deref())?;
     let Some(arm) = profile.arm(&args.arm) else {
-        bail!(
-            "--arm: no arm named \"{}\"; this profile's arms are {}",
-            args.arm,
-            profile.arm_names().join(", ")
-        );
+        bail!("--arm: no arm named \"{}\"; this profile's arms are {}", args.arm, profile.arm_names().join(", "));
     };
     let degrees = parse_angles(&args.angles).context("--angles")?;
     let mut angles = [(0.0, 0.0); SECTIONS];
@@ -40,8 +36,9 @@ pub fn run(args: &FkArgs) -> anyhow::Result<ExitCode> {
         let (theta, phi) = (degrees[2 * i], degrees[2 * i + 1]);
         let max = section.theta_max.to_degrees();
         if !(0.0..=max).contains(&theta) {
+            let hint = if theta < 0.0 { " (to bend the other way, add 180 to its phi)" } else { "" };
             bail!(
-                "--angles: theta of section {} ({}) is {theta} degrees; it must lie between 0 and {max} degrees",
+                "--angles: theta of section {} ({}) is {theta} degrees; it must lie between 0 and {max} degrees{hint}",
                 i + 1,
                 SECTION_NAMES[i]
             );
@@ -61,17 +58,11 @@ pub fn run(args: &FkArgs) -> anyhow::Result<ExitCode> {
 pub fn parse_angles(text: &str) -> anyhow::Result<[f64; 2 * SECTIONS]> {
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();
     if parts.len() != 2 * SECTIONS {
-        bail!(
-            "expected {} comma-separated angles in degrees (T1,P1,T2,P2,T3,P3), got {}",
-            2 * SECTIONS,
-            parts.len()
-        );
+        bail!("expected {} comma-separated angles in degrees (T1,P1,T2,P2,T3,P3), got {}", 2 * SECTIONS, parts.len());
     }
     let mut out = [0.0; 2 * SECTIONS];
     for (i, part) in parts.iter().enumerate() {
-        let value: f64 = part
-            .parse()
-            .map_err(|_| anyhow::anyhow!("angle {} (\"{part}\") is not a number", i + 1))?;
+        let value: f64 = part.parse().map_err(|_| anyhow::anyhow!("angle {} (\"{part}\") is not a number", i + 1))?;
         if !value.is_finite() {
             bail!("angle {} (\"{part}\") is not a finite number", i + 1);
         }
@@ -86,10 +77,7 @@ mod tests {
 
     #[test]
     fn parses_six_angles_with_spaces_and_signs() {
-        assert_eq!(
-            parse_angles("10, -20,0,1.5,90,  -180").ok(),
-            Some([10.0, -20.0, 0.0, 1.5, 90.0, -180.0])
-        );
+        assert_eq!(parse_angles("10, -20,0,1.5,90,  -180").ok(), Some([10.0, -20.0, 0.0, 1.5, 90.0, -180.0]));
     }
 
     #[test]

@@ -15,11 +15,7 @@ use std::process::ExitCode;
 pub use report::FkReport;
 
 #[derive(Debug, Parser)]
-#[command(
-    name = "tendon",
-    version,
-    about = "Teleoperation console for a dual-arm, cable-driven continuum robot"
-)]
+#[command(name = "tendon", version, about = "Teleoperation console for a dual-arm, cable-driven continuum robot")]
 pub struct Cli {
     /// Write diagnostics (tracing) to this file; nothing is logged to the terminal.
     #[arg(long, global = true, value_name = "FILE")]

@@ -50,10 +50,7 @@ impl From<&Pose> for Frame {
         let r = pose.rotation.to_rotation_matrix();
         let m = r.matrix();
         let t = pose.translation.vector;
-        Frame {
-            position_mm: [t.x, t.y, t.z],
-            rotation: std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)])),
-        }
+        Frame { position_mm: [t.x, t.y, t.z], rotation: std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)])) }
     }
 }
 
@@ -176,11 +173,7 @@ impl FkReport {
     }
 
     fn write_text(&self, out: &mut String) -> std::fmt::Result {
-        writeln!(
-            out,
-            "arm {} ({}), profile {} ({})",
-            self.arm, self.tool, self.profile, self.source
-        )?;
+        writeln!(out, "arm {} ({}), profile {} ({})", self.arm, self.tool, self.profile, self.source)?;
         writeln!(out, "shape      theta deg    phi deg      u rad      v rad")?;
         for s in &self.shape {
             writeln!(
@@ -191,11 +184,7 @@ impl FkReport {
         }
         let p = self.tip.position_mm;
         writeln!(out, "tool frame in the robot frame")?;
-        writeln!(
-            out,
-            "  position mm   x {:>9.3}   y {:>9.3}   z {:>9.3}",
-            p[0], p[1], p[2]
-        )?;
+        writeln!(out, "  position mm   x {:>9.3}   y {:>9.3}   z {:>9.3}", p[0], p[1], p[2])?;
         for (i, row) in self.tip.rotation.iter().enumerate() {
             let label = if i == 0 { "  rotation   " } else { "             " };
             writeln!(out, "{label} [{:>8.5} {:>8.5} {:>8.5} ]", row[0], row[1], row[2])?;
@@ -224,12 +213,7 @@ impl FkReport {
 /// `tendon` and `tendon state`: every arm at its home shape.
 pub fn print_state(profile: Option<&Path>) -> anyhow::Result<ExitCode> {
     let profile = Profile::load_or_builtin(profile)?;
-    println!(
-        "tendon {}: robot \"{}\": {}",
-        env!("CARGO_PKG_VERSION"),
-        profile.name,
-        profile.description
-    );
+    println!("tendon {}: robot \"{}\": {}", env!("CARGO_PKG_VERSION"), profile.name, profile.description);
     println!("(the operator console arrives with a later release; this prints the model at the home shape)");
     for arm in &profile.arms {
         println!();

@@ -6,20 +6,11 @@ use std::fmt;
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum ProfileError {
-    #[error("cannot read profile {path}: {source}")]
-    Read {
-        path: String,
-        #[source]
-        source: std::io::Error,
-    },
+    #[error("cannot read profile {path}: {reason}; check the path, or leave out --profile to use the built-in one")]
+    Read { path: String, reason: String },
     /// TOML syntax, a misspelt or missing field, a value of the wrong type.
     #[error("{path}:{line}:{column}: {message}")]
-    Syntax {
-        path: String,
-        line: usize,
-        column: usize,
-        message: String,
-    },
+    Syntax { path: String, line: usize, column: usize, message: String },
     /// Well-formed TOML describing a robot that cannot exist or cannot be driven.
     #[error("{}", Invalid::list(path, problems))]
     Invalid { path: String, problems: Vec<Invalid> },
@@ -47,10 +38,8 @@ pub struct Invalid {
 
 impl Invalid {
     fn list(path: &str, problems: &[Invalid]) -> String {
-        let lines: Vec<String> = problems
-            .iter()
-            .map(|p| format!("{path}:{}:{}: {}: {}", p.line, p.column, p.field, p.problem))
-            .collect();
+        let lines: Vec<String> =
+            problems.iter().map(|p| format!("{path}:{}:{}: {}: {}", p.line, p.column, p.field, p.problem)).collect();
         lines.join("\n")
     }
 }
@@ -61,72 +50,22 @@ impl Invalid {
 pub enum Problem {
     Empty,
     NotFinite,
-    NotPositive {
-        value: f64,
-        unit: &'static str,
-    },
-    OutOfRange {
-        value: f64,
-        min: f64,
-        max: f64,
-        unit: &'static str,
-    },
-    WrongCount {
-        expected: usize,
-        found: usize,
-        what: &'static str,
-    },
-    CablesNotEvenlySpaced {
-        angles_deg: Vec<f64>,
-    },
-    DuplicateArm {
-        name: String,
-    },
-    UnknownArm {
-        name: String,
-        known: Vec<String>,
-    },
-    WrongTool {
-        arm: String,
-        carries: String,
-        needs: String,
-    },
-    DuplicateMotorId {
-        motor: i64,
-    },
-    UnknownMotor {
-        motor: i64,
-    },
-    MotorUsedTwice {
-        motor: i64,
-        first: String,
-    },
-    MotorUnused {
-        motor: i64,
-    },
-    NotADirection {
-        value: i64,
-    },
-    TravelExcludesStraight {
-        min: f64,
-        max: f64,
-    },
-    HoleOutsideDisk {
-        reach_mm: f64,
-        disk_radius_mm: f64,
-        section: usize,
-    },
-    HolesOverlap {
-        other: String,
-        section: usize,
-        distance_mm: f64,
-        minimum_mm: f64,
-    },
-    DisksTouch {
-        per_segment_deg: f64,
-        touch_deg: f64,
-        segments: i64,
-    },
+    NotPositive { value: f64, unit: &'static str },
+    OutOfRange { value: f64, min: f64, max: f64, unit: &'static str },
+    WrongCount { expected: usize, found: usize, what: &'static str },
+    CablesNotEvenlySpaced { angles_deg: Vec<f64> },
+    DuplicateArm { name: String },
+    UnknownArm { name: String, known: Vec<String> },
+    WrongTool { arm: String, carries: String, needs: String },
+    DuplicateMotorId { motor: i64 },
+    UnknownMotor { motor: i64 },
+    MotorUsedTwice { motor: i64, first: String },
+    MotorUnused { motor: i64 },
+    NotADirection { value: i64 },
+    TravelExcludesStraight { min: f64, max: f64 },
+    HoleOutsideDisk { reach_mm: f64, disk_radius_mm: f64, section: usize },
+    HolesOverlap { other: String, section: usize, distance_mm: f64, minimum_mm: f64 },
+    DisksTouch { per_segment_deg: f64, touch_deg: f64, segments: i64 },
 }
 
 impl fmt::Display for Problem {
@@ -148,62 +87,41 @@ impl fmt::Display for Problem {
             ),
             DuplicateArm { name } => write!(f, "arm name \"{name}\" is used twice; give each arm its own name"),
             UnknownArm { name, known } => {
-                write!(f, "names arm \"{name}\", but the profile's arms are {known:?}")
-            }
-            WrongTool { arm, carries, needs } => {
                 write!(
                     f,
-                    "arm \"{arm}\" carries {carries}, not {needs}; name the arm that carries the {needs}"
+                    "names arm \"{name}\", but the profile's arms are {}; use one of those names",
+                    known.join(", ")
                 )
+            }
+            WrongTool { arm, carries, needs } => {
+                write!(f, "arm \"{arm}\" carries {carries}, not {needs}; name the arm that carries the {needs}")
             }
             DuplicateMotorId { motor } => write!(f, "motor {motor} is listed twice; each id must appear once"),
             UnknownMotor { motor } => {
-                write!(
-                    f,
-                    "motor {motor} is not in the motor map; add it under [[motors]] or fix the id"
-                )
+                write!(f, "motor {motor} is not in the motor map; add it under [[motors]] or fix the id")
             }
             MotorUsedTwice { motor, first } => {
-                write!(
-                    f,
-                    "motor {motor} already drives {first}; two cables cannot share one motor"
-                )
+                write!(f, "motor {motor} already drives {first}; two cables cannot share one motor")
             }
             MotorUnused { motor } => {
-                write!(
-                    f,
-                    "motor {motor} drives nothing; assign it to a cable or the gripper, or remove it"
-                )
+                write!(f, "motor {motor} drives nothing; assign it to a cable or the gripper, or remove it")
             }
             NotADirection { value } => write!(f, "is {value}; the direction sign must be 1 or -1"),
             TravelExcludesStraight { min, max } => write!(
                 f,
                 "is [{min}, {max}] mm; it must run from a negative minimum to a positive maximum, because 0 is the zero pose (the straight arm)"
             ),
-            HoleOutsideDisk {
-                reach_mm,
-                disk_radius_mm,
-                section,
-            } => write!(
+            HoleOutsideDisk { reach_mm, disk_radius_mm, section } => write!(
                 f,
                 "cable holes reach {reach_mm:.2} mm from the centre, beyond the {disk_radius_mm} mm disk radius of section {section}; reduce the cable radius"
             ),
-            HolesOverlap {
-                other,
-                section,
-                distance_mm,
-                minimum_mm,
-            } => write!(
+            HolesOverlap { other, section, distance_mm, minimum_mm } => write!(
                 f,
                 "a hole overlaps the hole of {other} in the disks of section {section} ({distance_mm:.2} mm apart, at least {minimum_mm} mm needed); change the cable angles or radii"
             ),
-            DisksTouch {
-                per_segment_deg,
-                touch_deg,
-                segments,
-            } => write!(
+            DisksTouch { per_segment_deg, touch_deg, segments } => write!(
                 f,
-                "bending {per_segment_deg:.2} degrees per segment ({segments} segments) makes neighbouring disks touch at {touch_deg:.2} degrees; lower theta_max_deg or use more segments"
+                "bending {per_segment_deg:.2} degrees per segment ({segments} segments) makes neighbouring disks touch at {touch_deg:.2} degrees; lower theta_max_deg, use more segments, or check the disk diameter and length"
             ),
         }
     }

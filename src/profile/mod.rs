@@ -17,7 +17,7 @@ use std::path::Path;
 
 /// The default profile, the reference prototype, built into the binary so that
 /// `tendon` runs from any directory.
-pub const BUILTIN_NAME: &str = "profiles/ma2023.toml";
+pub const BUILTIN_NAME: &str = "built-in copy of profiles/ma2023.toml";
 pub const BUILTIN_TEXT: &str = include_str!("../../profiles/ma2023.toml");
 
 /// A motor's number in the motor map (the pack's numbering, from 1).
@@ -107,13 +107,7 @@ pub struct Cable {
 
 impl Cable {
     pub fn new(section: usize, radius: f64, angle: f64, motor: MotorId) -> Self {
-        Cable {
-            section,
-            radius,
-            angle,
-            direction: Vector2::new(angle.cos(), angle.sin()),
-            motor,
-        }
+        Cable { section, radius, angle, direction: Vector2::new(angle.cos(), angle.sin()), motor }
     }
 }
 
@@ -150,10 +144,8 @@ impl Profile {
     /// Read and validate a profile file.
     pub fn load(path: &Path) -> Result<Self, ProfileError> {
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Read {
-            path: shown.clone(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ProfileError::Read { path: shown.clone(), reason: read_failure(&e) })?;
         Self::from_toml(&text, &shown)
     }
 
@@ -178,7 +170,7 @@ impl Profile {
                 path: source.to_string(),
                 line,
                 column,
-                message: e.message().trim().to_string(),
+                message: syntax_message(e.message(), text, line),
             }
         })?;
         let profile = validate::validate(raw, text, source)?;
@@ -196,6 +188,32 @@ impl Profile {
 
     pub fn motor(&self, id: MotorId) -> Option<&Motor> {
         self.motors.iter().find(|m| m.id == id)
+    }
+}
+
+/// Why a file could not be read, in words rather than an OS error number.
+fn read_failure(e: &std::io::Error) -> String {
+    use std::io::ErrorKind::*;
+    match e.kind() {
+        NotFound => "there is no such file".into(),
+        PermissionDenied => "permission denied".into(),
+        IsADirectory => "it is a directory, not a file".into(),
+        InvalidData => "it is not UTF-8 text".into(),
+        _ => e.to_string(),
+    }
+}
+
+/// The TOML parser's message in an engineer's words, with the offending line.
+fn syntax_message(message: &str, text: &str, line: usize) -> String {
+    let message = message
+        .trim()
+        .replace("expected f64", "expected a number")
+        .replace("expected i64", "expected a whole number")
+        .replace("expected u8", "expected a whole number");
+    let message = if message.starts_with("unknown field") { format!("{message}; check the spelling") } else { message };
+    match text.lines().nth(line.saturating_sub(1)).map(str::trim) {
+        Some(source) if !source.is_empty() => format!("{message} (in `{source}`)"),
+        _ => message,
     }
 }
 

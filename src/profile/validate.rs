@@ -23,12 +23,7 @@ struct Checker<'a> {
 impl Checker<'_> {
     fn refuse(&mut self, span: Range<usize>, field: &str, problem: Problem) {
         let (line, column) = super::line_column(self.text, span.start);
-        self.problems.push(Invalid {
-            line,
-            column,
-            field: field.to_string(),
-            problem,
-        });
+        self.problems.push(Invalid { line, column, field: field.to_string(), problem });
     }
 
     fn positive(&mut self, value: &Spanned<f64>, field: &str, unit: &'static str) -> f64 {
@@ -46,16 +41,7 @@ impl Checker<'_> {
         if !v.is_finite() {
             self.refuse(value.span(), field, Problem::NotFinite);
         } else if !(min..=max).contains(&v) {
-            self.refuse(
-                value.span(),
-                field,
-                Problem::OutOfRange {
-                    value: v,
-                    min,
-                    max,
-                    unit,
-                },
-            );
+            self.refuse(value.span(), field, Problem::OutOfRange { value: v, min, max, unit });
         }
         v
     }
@@ -63,12 +49,7 @@ impl Checker<'_> {
     fn integer_within(&mut self, value: &Spanned<i64>, field: &str, min: i64, max: i64, unit: &'static str) -> i64 {
         let v = *value.get_ref();
         if !(min..=max).contains(&v) {
-            let problem = Problem::OutOfRange {
-                value: v as f64,
-                min: min as f64,
-                max: max as f64,
-                unit,
-            };
+            let problem = Problem::OutOfRange { value: v as f64, min: min as f64, max: max as f64, unit };
             self.refuse(value.span(), field, problem);
         }
         v.clamp(min, max)
@@ -85,10 +66,7 @@ impl Checker<'_> {
 type Usage = BTreeMap<MotorId, String>;
 
 pub(super) fn validate(raw: RawProfile, text: &str, source: &str) -> Result<Profile, ProfileError> {
-    let mut c = Checker {
-        text,
-        problems: Vec::new(),
-    };
+    let mut c = Checker { text, problems: Vec::new() };
     if raw.name.get_ref().trim().is_empty() {
         c.refuse(raw.name.span(), "name", Problem::Empty);
     }
@@ -99,19 +77,14 @@ pub(super) fn validate(raw: RawProfile, text: &str, source: &str) -> Result<Prof
 
     if raw.arms.get_ref().len() != ARMS {
         let found = raw.arms.get_ref().len();
-        c.refuse(
-            raw.arms.span(),
-            "arms",
-            Problem::WrongCount {
-                expected: ARMS,
-                found,
-                what: "arms",
-            },
-        );
+        c.refuse(raw.arms.span(), "arms", Problem::WrongCount { expected: ARMS, found, what: "arms" });
     }
     let mut arms: Vec<Arm> = Vec::new();
+    let mut incomplete = false;
     for raw_arm in raw.arms.get_ref() {
-        if let Some(arm) = arm(&mut c, raw_arm, hole, &motors, &mut usage) {
+        let built = arm(&mut c, raw_arm, hole, &motors, &mut usage);
+        incomplete |= built.is_none();
+        if let Some(arm) = built {
             if arms.iter().any(|a| a.name == arm.name) {
                 let problem = Problem::DuplicateArm { name: arm.name.clone() };
                 c.refuse(raw_arm.get_ref().name.span(), "arms / name", problem);
@@ -119,33 +92,26 @@ pub(super) fn validate(raw: RawProfile, text: &str, source: &str) -> Result<Prof
             arms.push(arm);
         }
     }
-    let known: Vec<String> = arms.iter().map(|a| a.name.clone()).collect();
+    // Every arm named in the file, built or not, so that one broken arm does not
+    // also make the gripper and spindle "name a missing arm".
+    let known: Vec<String> = raw.arms.get_ref().iter().map(|a| a.get_ref().name.get_ref().trim().to_string()).collect();
 
-    let gripper = raw
-        .gripper
-        .as_ref()
-        .map(|g| gripper(&mut c, g, &arms, &known, &motors, &mut usage));
-    let spindle = raw
-        .spindle
-        .as_ref()
-        .map(|s| spindle(&mut c, s, &arms, &known, &motors, &usage));
+    let gripper = raw.gripper.as_ref().map(|g| gripper(&mut c, g, &arms, &known, &motors, &mut usage));
+    let spindle = raw.spindle.as_ref().map(|s| spindle(&mut c, s, &arms, &known, &motors, &usage));
 
+    // An arm that could not be read has claimed none of its motors: saying they
+    // drive nothing would only bury the real problem.
     for (motor, raw_motor) in motors.iter().zip(raw.motors.get_ref()) {
-        if !usage.contains_key(&motor.id) {
-            let problem = Problem::MotorUnused {
-                motor: i64::from(motor.id),
-            };
-            c.refuse(raw_motor.get_ref().id.span(), &format!("motor {}", motor.id), problem);
+        if !incomplete && !usage.contains_key(&motor.id) {
+            let problem = Problem::MotorUnused { motor: i64::from(motor.id) };
+            c.refuse(raw_motor.get_ref().id.span(), "motors / id", problem);
         }
     }
 
     if !c.problems.is_empty() {
         let mut problems = c.problems;
         problems.sort_by_key(|p| (p.line, p.column));
-        return Err(ProfileError::Invalid {
-            path: source.to_string(),
-            problems,
-        });
+        return Err(ProfileError::Invalid { path: source.to_string(), problems });
     }
     let mut motors = motors;
     motors.sort_by_key(|m| m.id);
@@ -169,35 +135,19 @@ fn motors(c: &mut Checker, raw: &Spanned<Vec<Spanned<RawMotor>>>) -> Vec<Motor> 
         let id = c.integer_within(&m.id, "motors / id", 1, i64::from(MotorId::MAX), "") as MotorId;
         let field = |key: &str| format!("motor {id} / {key}");
         if motors.iter().any(|other| other.id == id) {
-            c.refuse(
-                m.id.span(),
-                &field("id"),
-                Problem::DuplicateMotorId { motor: i64::from(id) },
-            );
+            c.refuse(m.id.span(), &field("id"), Problem::DuplicateMotorId { motor: i64::from(id) });
         }
         let drum_radius = c.positive(&m.drum_radius_mm, &field("drum_radius_mm"), "mm");
-        let counts_per_rev = c.integer_within(
-            &m.counts_per_rev,
-            &field("counts_per_rev"),
-            1,
-            i64::from(u32::MAX),
-            "counts",
-        ) as u32;
+        let counts_per_rev =
+            c.integer_within(&m.counts_per_rev, &field("counts_per_rev"), 1, i64::from(u32::MAX), "counts") as u32;
         let direction = *m.direction.get_ref();
         if direction != 1 && direction != -1 {
-            c.refuse(
-                m.direction.span(),
-                &field("direction"),
-                Problem::NotADirection { value: direction },
-            );
+            c.refuse(m.direction.span(), &field("direction"), Problem::NotADirection { value: direction });
         }
         let travel = *m.travel_mm.get_ref();
         c.all_finite(&travel, m.travel_mm.span(), &field("travel_mm"));
         if !(travel[0] < 0.0 && travel[1] > 0.0) {
-            let problem = Problem::TravelExcludesStraight {
-                min: travel[0],
-                max: travel[1],
-            };
+            let problem = Problem::TravelExcludesStraight { min: travel[0], max: travel[1] };
             c.refuse(m.travel_mm.span(), &field("travel_mm"), problem);
         }
         let speed_limit = c.positive(&m.speed_mm_s, &field("speed_mm_s"), "mm/s");
@@ -241,11 +191,7 @@ fn arm(c: &mut Checker, raw: &Spanned<RawArm>, hole: f64, motors: &[Motor], usag
 
     let raw_sections = a.sections.get_ref();
     if raw_sections.len() != SECTIONS {
-        let problem = Problem::WrongCount {
-            expected: SECTIONS,
-            found: raw_sections.len(),
-            what: "sections",
-        };
+        let problem = Problem::WrongCount { expected: SECTIONS, found: raw_sections.len(), what: "sections" };
         c.refuse(a.sections.span(), &at("sections"), problem);
         return None;
     }
@@ -256,15 +202,7 @@ fn arm(c: &mut Checker, raw: &Spanned<RawArm>, hole: f64, motors: &[Motor], usag
         None => ArmShape::straight(),
         Some(h) => home(c, h, &sections, &at("home_deg"))?,
     };
-    Some(Arm {
-        name,
-        tool,
-        t_robot_base,
-        t_tip_tool,
-        sections,
-        cables,
-        home,
-    })
+    Some(Arm { name, tool, t_robot_base, t_tip_tool, sections, cables, home })
 }
 
 fn section_field(arm: &str, i: usize, key: &str) -> String {
@@ -281,14 +219,7 @@ fn section(c: &mut Checker, s: &RawSection, arm: &str, i: usize) -> Section {
     // Below 180: at 180 degrees a one-segment section folds back on itself.
     let theta_max_deg = c.within(&s.theta_max_deg, &field("theta_max_deg"), 0.0, 179.0, "degrees");
     if theta_max_deg == 0.0 {
-        c.refuse(
-            s.theta_max_deg.span(),
-            &field("theta_max_deg"),
-            Problem::NotPositive {
-                value: 0.0,
-                unit: "degrees",
-            },
-        );
+        c.refuse(s.theta_max_deg.span(), &field("theta_max_deg"), Problem::NotPositive { value: 0.0, unit: "degrees" });
     }
     let section = Section {
         length,
@@ -302,11 +233,7 @@ fn section(c: &mut Checker, s: &RawSection, arm: &str, i: usize) -> Section {
     let per_segment = theta_max_deg / segments as f64;
     let touch_deg = (2.0 * (section.pitch() / (2.0 * disk_radius)).atan()).to_degrees();
     if length > 0.0 && disk_radius > 0.0 && per_segment >= touch_deg {
-        let problem = Problem::DisksTouch {
-            per_segment_deg: per_segment,
-            touch_deg,
-            segments,
-        };
+        let problem = Problem::DisksTouch { per_segment_deg: per_segment, touch_deg, segments };
         c.refuse(s.theta_max_deg.span(), &field("theta_max_deg"), problem);
     }
     section
@@ -335,11 +262,7 @@ fn cables(
             (ids.len(), s.cable_motors.span(), "cable_motors", "motors"),
         ] {
             if values != CABLES_PER_SECTION {
-                let problem = Problem::WrongCount {
-                    expected: CABLES_PER_SECTION,
-                    found: values,
-                    what,
-                };
+                let problem = Problem::WrongCount { expected: CABLES_PER_SECTION, found: values, what };
                 c.refuse(span, &field(key), problem);
                 complete = false;
             }
@@ -349,34 +272,21 @@ fn cables(
         }
         c.all_finite(angles, s.cable_angles_deg.span(), &field("cable_angles_deg"));
         if !evenly_spaced(angles) {
-            let problem = Problem::CablesNotEvenlySpaced {
-                angles_deg: angles.clone(),
-            };
+            let problem = Problem::CablesNotEvenlySpaced { angles_deg: angles.clone() };
             c.refuse(s.cable_angles_deg.span(), &field("cable_angles_deg"), problem);
         }
         // A cable ending at section i threads the disks of every section up to i.
         for (j, inner) in sections.iter().enumerate().take(i + 1) {
             let reach = radius + 0.5 * hole;
             if reach > inner.disk_radius {
-                let problem = Problem::HoleOutsideDisk {
-                    reach_mm: reach,
-                    disk_radius_mm: inner.disk_radius,
-                    section: j + 1,
-                };
+                let problem =
+                    Problem::HoleOutsideDisk { reach_mm: reach, disk_radius_mm: inner.disk_radius, section: j + 1 };
                 c.refuse(s.cable_radius_mm.span(), &field("cable_radius_mm"), problem);
             }
         }
         for (k, (&angle, &id)) in angles.iter().zip(ids).enumerate() {
             let who = format!("arm \"{arm}\" section {} cable {}", i + 1, k + 1);
-            let motor = claim(
-                c,
-                id,
-                s.cable_motors.span(),
-                &field("cable_motors"),
-                &who,
-                motors,
-                usage,
-            );
+            let motor = claim(c, id, s.cable_motors.span(), &field("cable_motors"), &who, motors, usage);
             let cable = Cable::new(i, radius, rad(angle), motor);
             for (other_index, other) in cables.iter().enumerate() {
                 let distance = hole_distance(&cable, other);
@@ -430,10 +340,7 @@ fn claim(
         return 0;
     };
     if let Some(first) = usage.get(&motor.id) {
-        let problem = Problem::MotorUsedTwice {
-            motor: id,
-            first: first.clone(),
-        };
+        let problem = Problem::MotorUsedTwice { motor: id, first: first.clone() };
         c.refuse(span, field, problem);
     } else {
         usage.insert(motor.id, who.to_string());
@@ -444,11 +351,8 @@ fn claim(
 fn home(c: &mut Checker, raw: &Spanned<Vec<f64>>, sections: &[Section; SECTIONS], field: &str) -> Option<ArmShape> {
     let values = raw.get_ref();
     if values.len() != 2 * SECTIONS {
-        let problem = Problem::WrongCount {
-            expected: 2 * SECTIONS,
-            found: values.len(),
-            what: "angles (T1,P1,T2,P2,T3,P3)",
-        };
+        let problem =
+            Problem::WrongCount { expected: 2 * SECTIONS, found: values.len(), what: "angles (T1,P1,T2,P2,T3,P3)" };
         c.refuse(raw.span(), field, problem);
         return None;
     }
@@ -457,12 +361,7 @@ fn home(c: &mut Checker, raw: &Spanned<Vec<f64>>, sections: &[Section; SECTIONS]
     for (i, ((theta, _), section)) in angles.iter().zip(sections).enumerate() {
         let max = section.theta_max.to_degrees();
         if !(0.0..=section.theta_max).contains(theta) {
-            let problem = Problem::OutOfRange {
-                value: values[2 * i],
-                min: 0.0,
-                max,
-                unit: "degrees",
-            };
+            let problem = Problem::OutOfRange { value: values[2 * i], min: 0.0, max, unit: "degrees" };
             c.refuse(raw.span(), &format!("{field} / theta of section {}", i + 1), problem);
         }
     }
@@ -478,14 +377,9 @@ fn named_arm<'a>(
     needs: Tool,
 ) -> Option<&'a Arm> {
     let Some(arm) = arms.iter().find(|a| a.name == *name.get_ref()) else {
-        c.refuse(
-            name.span(),
-            field,
-            Problem::UnknownArm {
-                name: name.get_ref().clone(),
-                known: known.to_vec(),
-            },
-        );
+        if !known.contains(name.get_ref()) {
+            c.refuse(name.span(), field, Problem::UnknownArm { name: name.get_ref().clone(), known: known.to_vec() });
+        }
         return None;
     };
     if arm.tool != needs {
@@ -509,27 +403,11 @@ fn gripper(
 ) -> Gripper {
     let g = raw.get_ref();
     named_arm(c, &g.arm, "gripper / arm", arms, known, Tool::Gripper);
-    let motor = claim(
-        c,
-        *g.motor.get_ref(),
-        g.motor.span(),
-        "gripper / motor",
-        "the gripper",
-        motors,
-        usage,
-    );
-    let travel = motors
-        .iter()
-        .find(|m| m.id == motor)
-        .map_or([f64::MIN, f64::MAX], |m| m.travel);
+    let motor = claim(c, *g.motor.get_ref(), g.motor.span(), "gripper / motor", "the gripper", motors, usage);
+    let travel = motors.iter().find(|m| m.id == motor).map_or([f64::MIN, f64::MAX], |m| m.travel);
     let open = c.within(&g.open_mm, "gripper / open_mm", travel[0], travel[1], "mm");
     let closed = c.within(&g.closed_mm, "gripper / closed_mm", travel[0], travel[1], "mm");
-    Gripper {
-        arm: g.arm.get_ref().clone(),
-        motor,
-        open,
-        closed,
-    }
+    Gripper { arm: g.arm.get_ref().clone(), motor, open, closed }
 }
 
 fn spindle(
@@ -548,28 +426,14 @@ fn spindle(
         c.refuse(
             s.motor.span(),
             "spindle / motor",
-            Problem::MotorUsedTwice {
-                motor: i64::from(id),
-                first: first.clone(),
-            },
+            Problem::MotorUsedTwice { motor: i64::from(id), first: first.clone() },
         );
     } else if motors.iter().any(|m| m.id == id) {
         let first = "a position motor under [[motors]] (the spindle is speed-controlled; remove it there)".to_string();
-        c.refuse(
-            s.motor.span(),
-            "spindle / motor",
-            Problem::MotorUsedTwice {
-                motor: i64::from(id),
-                first,
-            },
-        );
+        c.refuse(s.motor.span(), "spindle / motor", Problem::MotorUsedTwice { motor: i64::from(id), first });
     }
     let max_rpm = c.positive(&s.max_rpm, "spindle / max_rpm", "rpm");
-    Spindle {
-        arm: s.arm.get_ref().clone(),
-        motor: id,
-        max_rpm,
-    }
+    Spindle { arm: s.arm.get_ref().clone(), motor: id, max_rpm }
 }
 
 #[cfg(test)]

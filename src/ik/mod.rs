@@ -1,0 +1,560 @@
+//! Incremental inverse kinematics: from the shape an arm has now to the shape that
+//! puts its tool on a new target, in a few Gauss-Newton/SQP steps (see `step`).
+//!
+//! Continuity comes from starting at the current shape and damping every step:
+//! among the shapes that reach the target, the solver walks to a near one, and the
+//! (u, v) coordinates carry it smoothly through straight sections, where phi
+//! leaps. The reference design solves each point from scratch with fmincon, and its
+//! phase angles jump between quadrants (seed section 4.3, Fig. 9).
+//!
+//! A target that cannot be reached is never "solved" with a wrong shape: the
+//! result is the best feasible shape found, the remaining error, and the limit
+//! that stopped it.
+
+mod clearance;
+mod step;
+mod task;
+
+use crate::cables::{CableJacobian, CableLengths, cable_jacobian, cable_lengths, straight_lengths};
+use crate::kinematics::{Disk, disk_jacobian, disks};
+use crate::math::{Pose, Rotation, Vec3};
+use crate::profile::{Arm, Motor, MotorId, Profile};
+use crate::shape::{ArmShape, CABLES, DOF, SECTION_NAMES, SECTIONS};
+use clearance::{Pair, closest_pairs, tightest};
+use nalgebra::{DVector, Vector2};
+use std::fmt;
+use std::str::FromStr;
+use std::time::{Duration, Instant};
+use step::{ArmBlock, Program, Row};
+
+/// What the tool must do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Position and orientation: 6 constraints.
+    Pose,
+    /// Position and the direction of the tool axis (its z axis): 5 constraints; the
+    /// roll about the axis is free, as for the spinning grinder.
+    Axis,
+    /// Position only: 3 constraints.
+    Position,
+    /// Every section's phi held at 0 or 180 degrees (v = 0), the seed's constrained
+    /// case: x, z and the rotation about y in the base frame's xz plane.
+    Planar,
+}
+
+impl Mode {
+    pub const NAMES: [&str; 4] = ["pose", "axis", "position", "planar"];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Pose => "pose",
+            Mode::Axis => "axis",
+            Mode::Position => "position",
+            Mode::Planar => "planar",
+        }
+    }
+}
+
+impl FromStr for Mode {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "pose" => Ok(Mode::Pose),
+            "axis" => Ok(Mode::Axis),
+            "position" => Ok(Mode::Position),
+            "planar" => Ok(Mode::Planar),
+            other => Err(format!("unknown mode \"{other}\"; use one of {}", Mode::NAMES.join(", "))),
+        }
+    }
+}
+
+/// A tool target in the robot frame. In axis mode only the direction of
+/// `rotation * z` counts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Target {
+    pub position: Vec3,
+    pub rotation: Rotation,
+}
+
+impl Target {
+    pub fn from_pose(pose: &Pose) -> Self {
+        Target { position: pose.translation.vector, rotation: pose.rotation }
+    }
+
+    /// A target whose tool axis points along `axis` (any length but zero).
+    pub fn with_axis(position: Vec3, axis: Vec3) -> Option<Self> {
+        let norm = axis.norm();
+        if !(norm.is_finite() && norm > 0.0) {
+            return None;
+        }
+        let rotation = Rotation::rotation_between(&Vec3::z(), &(axis / norm))
+            .unwrap_or_else(|| Rotation::from_axis_angle(&Vec3::x_axis(), std::f64::consts::PI));
+        Some(Target { position, rotation })
+    }
+
+    /// The tool axis asked for, unit length.
+    pub fn axis(&self) -> Vec3 {
+        self.rotation * Vec3::z()
+    }
+}
+
+/// How the solver works; `Settings::new` takes the profile's clearance margin.
+#[derive(Debug, Clone, Copy)]
+pub struct Settings {
+    pub max_iterations: usize,
+    /// Converged when the tool is this close, mm ...
+    pub position_tolerance: f64,
+    /// ... and this close in the angle the mode constrains, rad.
+    pub rotation_tolerance: f64,
+    /// lambda, mm^2 per rad^2: damping of the change of shape.
+    pub damping: f64,
+    /// mm per rad: the weight of rotation errors against position errors.
+    pub rotation_scale: f64,
+    /// Largest change of any shape coordinate in one step, rad.
+    pub trust_region: f64,
+    /// Least gap between disks of the two arms beyond their radii, mm.
+    pub clearance_margin: f64,
+    /// Disk pairs closer than this to the margin are linearised in a step, mm.
+    pub clearance_activation: f64,
+    /// If set, no cable may change by more than its speed limit times this, s.
+    pub step_time: Option<f64>,
+}
+
+impl Settings {
+    pub fn new(profile: &Profile) -> Self {
+        Settings {
+            max_iterations: 60,
+            position_tolerance: 1e-6,
+            rotation_tolerance: 1e-8,
+            damping: 1e-2,
+            rotation_scale: 100.0,
+            trust_region: 0.15,
+            clearance_margin: profile.clearance_margin,
+            clearance_activation: 25.0,
+            step_time: None,
+        }
+    }
+}
+
+/// One arm to solve.
+#[derive(Debug, Clone, Copy)]
+pub struct Request<'a> {
+    pub arm: &'a Arm,
+    /// The motors of its nine cables, in cable order (for travel and speed limits).
+    pub motors: [&'a Motor; CABLES],
+    pub start: ArmShape,
+    pub target: Target,
+    pub mode: Mode,
+}
+
+/// The other arm, held where it is.
+#[derive(Debug, Clone, Copy)]
+pub struct Obstacle<'a> {
+    pub arm: &'a Arm,
+    pub shape: ArmShape,
+}
+
+/// What stopped the solver short of the target.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum Limit {
+    Bending {
+        section: usize,
+    },
+    CableTravel {
+        cable: usize,
+        motor: MotorId,
+    },
+    CableSpeed {
+        cable: usize,
+        motor: MotorId,
+    },
+    /// `distance_mm` is the surface distance d - r1 - r2 between the closest disks.
+    Clearance {
+        distance_mm: f64,
+        other: String,
+    },
+    /// Planar mode: the target lies off the arm's bending plane.
+    OutOfPlane {
+        mm: f64,
+    },
+    /// Planar mode from a shape that is not planar.
+    StartNotPlanar,
+    /// Nothing binds, yet the error does not shrink: outside the workspace, or a
+    /// direction the arm cannot move in from here.
+    OutOfReach,
+    NotConverged {
+        iterations: usize,
+    },
+}
+
+impl fmt::Display for Limit {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Limit::Bending { section } => write!(f, "{} section at bending limit", SECTION_NAMES[*section]),
+            Limit::CableTravel { cable, motor } => write!(f, "cable {} (motor {motor}) at its travel limit", cable + 1),
+            Limit::CableSpeed { cable, motor } => write!(f, "cable {} (motor {motor}) at its speed limit", cable + 1),
+            Limit::Clearance { distance_mm, other } => write!(f, "{distance_mm:.1} mm from {other} arm"),
+            Limit::OutOfPlane { mm } => write!(f, "target lies {mm:.2} mm off the arm's bending plane"),
+            Limit::StartNotPlanar => write!(f, "planar mode needs a planar start (every phi at 0 or 180 degrees)"),
+            Limit::OutOfReach => write!(f, "target out of reach"),
+            Limit::NotConverged { iterations } => write!(f, "not converged in {iterations} iterations"),
+        }
+    }
+}
+
+/// The solver's answer for one arm.
+#[derive(Debug, Clone)]
+pub struct Solution {
+    /// The best feasible shape found: on the target when `reached`.
+    pub shape: ArmShape,
+    pub reached: bool,
+    pub position_error: f64,
+    pub rotation_error: f64,
+    /// Why it stopped short; `None` when reached.
+    pub limit: Option<Limit>,
+    pub iterations: usize,
+    /// Steps that needed the convex program (the rest were direct solves).
+    pub convex_steps: usize,
+    pub elapsed: Duration,
+}
+
+/// Solve one arm, keeping clear of `other` if given.
+pub fn solve(request: &Request, other: Option<&Obstacle>, settings: &Settings) -> Solution {
+    let mut out = run(&[*request], other, settings);
+    out.swap_remove(0)
+}
+
+/// Solve both arms together, each keeping clear of the other as both move.
+pub fn solve_pair(first: &Request, second: &Request, settings: &Settings) -> [Solution; 2] {
+    let mut out = run(&[*first, *second], None, settings);
+    let second = out.swap_remove(1);
+    [out.swap_remove(0), second]
+}
+
+/// The state of one solved arm at one iterate.
+struct Iterate {
+    task: task::Task,
+    lengths: CableLengths,
+    cables: CableJacobian,
+    disks: Vec<Disk>,
+}
+
+struct Solver<'a> {
+    requests: &'a [Request<'a>],
+    obstacle: Option<(Obstacle<'a>, Vec<Disk>)>,
+    settings: &'a Settings,
+    straight: Vec<CableLengths>,
+    start_lengths: Vec<CableLengths>,
+    clearance: bool,
+}
+
+impl Solver<'_> {
+    fn evaluate(&self, shapes: &[ArmShape]) -> Vec<Iterate> {
+        self.requests
+            .iter()
+            .zip(shapes)
+            .map(|(r, shape)| Iterate {
+                task: task::task(r.mode, r.arm, shape, &r.target, self.settings.rotation_scale),
+                lengths: cable_lengths(r.arm, shape),
+                cables: cable_jacobian(r.arm, shape),
+                disks: if self.clearance { disks(r.arm, shape) } else { Vec::new() },
+            })
+            .collect()
+    }
+
+    fn converged(&self, r: &Request, it: &Iterate) -> bool {
+        let t = &it.task;
+        t.position_error <= self.settings.position_tolerance
+            && t.rotation_error <= self.settings.rotation_tolerance
+            && (r.mode != Mode::Planar || t.out_of_plane <= self.settings.position_tolerance)
+    }
+
+    fn speed_bound(&self, motor: &Motor) -> Option<f64> {
+        self.settings.step_time.map(|dt| motor.speed_limit * dt)
+    }
+
+    /// The closest disk pairs between the solved arms, or with the obstacle.
+    fn pairs(&self, iterates: &[Iterate]) -> Vec<Pair> {
+        if !self.clearance {
+            return Vec::new();
+        }
+        let s = self.settings;
+        let other: (Option<usize>, &[Disk]) = match &self.obstacle {
+            Some((_, d)) => (None, d),
+            None => (Some(1), &iterates[1].disks),
+        };
+        closest_pairs((0, &iterates[0].disks), other, s.clearance_margin, s.clearance_activation, 12)
+    }
+
+    fn program(&self, shapes: &[ArmShape], iterates: &[Iterate]) -> Program {
+        let s = self.settings;
+        let n = DOF * self.requests.len();
+        let delta = s.trust_region;
+        let mut blocks = Vec::new();
+        let mut rows = Vec::new();
+        for (k, ((r, shape), it)) in self.requests.iter().zip(shapes).zip(iterates).enumerate() {
+            let j = &it.task.jacobian;
+            let mut cones = Vec::new();
+            for (i, section) in r.arm.sections.iter().enumerate() {
+                cones.push((shape.uv(i), section.theta_max));
+            }
+            let fixed = if r.mode == Mode::Planar { (0..SECTIONS).map(|i| 2 * i + 1).collect() } else { Vec::new() };
+            blocks.push(ArmBlock {
+                hessian: j.transpose() * j + nalgebra::SMatrix::<f64, DOF, DOF>::identity() * s.damping,
+                gradient: j.transpose() * it.task.error,
+                cones,
+                fixed,
+            });
+            // Cable rows that can bind within the trust region.
+            let change = it.lengths - self.straight[k];
+            let moved = it.lengths - self.start_lengths[k];
+            for c in 0..CABLES {
+                let jc = it.cables.row(c);
+                let reach = jc.abs().sum() * delta;
+                let motor = r.motors[c];
+                let mut bounds = vec![(motor.travel[1] - change[c], motor.travel[0] - change[c])];
+                if let Some(v) = self.speed_bound(motor) {
+                    bounds.push((v - moved[c], -v - moved[c]));
+                }
+                for (upper, lower) in bounds {
+                    // jc d <= upper and jc d >= lower.
+                    if upper <= reach {
+                        rows.push(Row { a: spread(n, k, &jc.transpose()), b: upper.max(0.0) });
+                    }
+                    if -lower <= reach {
+                        rows.push(Row { a: -spread(n, k, &jc.transpose()), b: (-lower).max(0.0) });
+                    }
+                }
+            }
+        }
+        for pair in self.pairs(iterates) {
+            // gap + n^T (dc_a - dc_b) >= buffer, so a step cannot cut the corner.
+            let buffer = (0.5 * pair.gap).clamp(0.0, 0.01);
+            let ja = disk_jacobian(self.requests[pair.a].arm, &shapes[pair.a], pair.disk_a);
+            let mut a = -spread(n, pair.a, &(ja.transpose() * pair.normal));
+            if let Some(b) = pair.b {
+                let jb = disk_jacobian(self.requests[b].arm, &shapes[b], pair.disk_b);
+                a += spread(n, b, &(jb.transpose() * pair.normal));
+            }
+            rows.push(Row { a, b: (pair.gap - buffer).max(0.0) });
+        }
+        Program { blocks, rows, trust_region: delta }
+    }
+
+    /// The limit the shapes violate, if any; every returned shape passes this.
+    fn violation(&self, shapes: &[ArmShape], iterates: &[Iterate]) -> Option<(usize, Limit)> {
+        for (k, ((r, shape), it)) in self.requests.iter().zip(shapes).zip(iterates).enumerate() {
+            for (i, section) in r.arm.sections.iter().enumerate() {
+                if shape.theta(i) > section.theta_max * (1.0 + 1e-12) {
+                    return Some((k, Limit::Bending { section: i }));
+                }
+            }
+            let change = it.lengths - self.straight[k];
+            let moved = it.lengths - self.start_lengths[k];
+            for c in 0..CABLES {
+                let motor = r.motors[c];
+                if !motor.within_travel(change[c]) {
+                    return Some((k, Limit::CableTravel { cable: c, motor: motor.id }));
+                }
+                if self.speed_bound(motor).is_some_and(|v| moved[c].abs() > v + 1e-9) {
+                    return Some((k, Limit::CableSpeed { cable: c, motor: motor.id }));
+                }
+            }
+        }
+        let (gap, distance) = self.tightest(iterates)?;
+        (gap < 0.0).then(|| (0, Limit::Clearance { distance_mm: distance, other: self.other_name(0) }))
+    }
+
+    fn tightest(&self, iterates: &[Iterate]) -> Option<(f64, f64)> {
+        if !self.clearance {
+            return None;
+        }
+        let other = match &self.obstacle {
+            Some((_, d)) => d.as_slice(),
+            None => iterates[1].disks.as_slice(),
+        };
+        Some(tightest(&iterates[0].disks, other, self.settings.clearance_margin))
+    }
+
+    fn other_name(&self, k: usize) -> String {
+        match (&self.obstacle, k) {
+            (Some((o, _)), _) => o.arm.name.clone(),
+            (None, 0) => self.requests.get(1).map_or_else(String::new, |r| r.arm.name.clone()),
+            (None, _) => self.requests[0].arm.name.clone(),
+        }
+    }
+
+    /// Why arm `k` stopped short at this iterate: the constraint that is tight.
+    fn diagnose(&self, k: usize, shape: &ArmShape, iterates: &[Iterate], stalled: bool, iterations: usize) -> Limit {
+        let r = &self.requests[k];
+        let it = &iterates[k];
+        if r.mode == Mode::Planar && it.task.out_of_plane > self.settings.position_tolerance {
+            let in_plane = it.task.error.norm();
+            if in_plane <= self.settings.position_tolerance * 10.0 {
+                return Limit::OutOfPlane { mm: it.task.out_of_plane };
+            }
+        }
+        if let Some((gap, distance)) = self.tightest(iterates)
+            && gap < 0.05
+        {
+            return Limit::Clearance { distance_mm: distance, other: self.other_name(k) };
+        }
+        for i in (0..SECTIONS).rev() {
+            if shape.theta(i) >= r.arm.sections[i].theta_max - 1e-6 {
+                return Limit::Bending { section: i };
+            }
+        }
+        let change = it.lengths - self.straight[k];
+        let moved = it.lengths - self.start_lengths[k];
+        for c in 0..CABLES {
+            let motor = r.motors[c];
+            if change[c] <= motor.travel[0] + 1e-4 || change[c] >= motor.travel[1] - 1e-4 {
+                return Limit::CableTravel { cable: c, motor: motor.id };
+            }
+            if self.speed_bound(motor).is_some_and(|v| moved[c].abs() >= v - 1e-4) {
+                return Limit::CableSpeed { cable: c, motor: motor.id };
+            }
+        }
+        if stalled { Limit::OutOfReach } else { Limit::NotConverged { iterations } }
+    }
+}
+
+/// `v` placed in arm `k`'s block of a vector over all solved arms.
+fn spread(n: usize, k: usize, v: &nalgebra::SVector<f64, DOF>) -> DVector<f64> {
+    let mut out = DVector::zeros(n);
+    out.rows_mut(DOF * k, DOF).copy_from(v);
+    out
+}
+
+fn cost(iterates: &[Iterate]) -> f64 {
+    iterates.iter().map(|it| it.task.error.norm_squared()).sum()
+}
+
+fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -> Vec<Solution> {
+    let started = Instant::now();
+    let solver = Solver {
+        requests,
+        obstacle: obstacle.map(|o| (*o, disks(o.arm, &o.shape))),
+        settings,
+        straight: requests.iter().map(|r| straight_lengths(r.arm)).collect(),
+        start_lengths: requests.iter().map(|r| cable_lengths(r.arm, &r.start)).collect(),
+        clearance: obstacle.is_some() || requests.len() > 1,
+    };
+    let mut shapes: Vec<ArmShape> = requests.iter().map(|r| r.start).collect();
+    let mut iterates = solver.evaluate(&shapes);
+    let finish = |shapes: &[ArmShape], iterates: &[Iterate], limits: Vec<Option<Limit>>, n: usize, convex: usize| {
+        shapes
+            .iter()
+            .zip(iterates)
+            .zip(limits)
+            .map(|((shape, it), limit)| Solution {
+                shape: *shape,
+                reached: limit.is_none(),
+                position_error: it.task.position_error,
+                rotation_error: it.task.rotation_error,
+                limit,
+                iterations: n,
+                convex_steps: convex,
+                elapsed: started.elapsed(),
+            })
+            .collect::<Vec<_>>()
+    };
+    let planar_start = |r: &Request| (0..SECTIONS).all(|i| r.start.0[2 * i + 1].abs() <= 1e-12);
+    if requests.iter().any(|r| r.mode == Mode::Planar && !planar_start(r)) {
+        let limits = requests
+            .iter()
+            .map(|r| (r.mode == Mode::Planar && !planar_start(r)).then_some(Limit::StartNotPlanar))
+            .collect();
+        return finish(&shapes, &iterates, limits, 0, 0);
+    }
+
+    let mut iterations = 0;
+    let mut convex_steps = 0;
+    let mut stalls = 0;
+    let mut stalled = false;
+    let mut blocked: Option<(usize, Limit)> = None;
+    loop {
+        if requests.iter().zip(&iterates).all(|(r, it)| solver.converged(r, it)) {
+            break;
+        }
+        if iterations == settings.max_iterations || stalled || blocked.is_some() {
+            break;
+        }
+        iterations += 1;
+        let before = cost(&iterates);
+        let program = solver.program(&shapes, &iterates);
+        let step = match program.solve() {
+            Ok((step, convex)) => {
+                convex_steps += usize::from(convex);
+                step
+            }
+            Err(error) => {
+                tracing::debug!(iterations, ?error, "ik: no step");
+                stalled = true;
+                continue;
+            }
+        };
+        // Halve the step until the true (not linearised) limits hold and the error
+        // does not grow.
+        let mut alpha = 1.0;
+        let mut accepted = None;
+        for _ in 0..10 {
+            let candidate: Vec<ArmShape> = shapes
+                .iter()
+                .zip(requests)
+                .enumerate()
+                .map(|(k, (shape, r))| {
+                    let mut q = shape.0 + step.rows(DOF * k, DOF) * alpha;
+                    for (i, section) in r.arm.sections.iter().enumerate() {
+                        let uv = Vector2::new(q[2 * i], q[2 * i + 1]);
+                        if uv.norm() > section.theta_max {
+                            let clamped = uv * (section.theta_max / uv.norm());
+                            q[2 * i] = clamped.x;
+                            q[2 * i + 1] = clamped.y;
+                        }
+                    }
+                    ArmShape(q)
+                })
+                .collect();
+            let next = solver.evaluate(&candidate);
+            match solver.violation(&candidate, &next) {
+                None if cost(&next) <= before * (1.0 + 1e-12) => {
+                    accepted = Some((candidate, next));
+                    break;
+                }
+                None => {}
+                Some(v) => blocked = Some(v),
+            }
+            alpha *= 0.5;
+        }
+        match accepted {
+            Some((candidate, next)) => {
+                blocked = None;
+                let gain = before - cost(&next);
+                shapes = candidate;
+                iterates = next;
+                stalls = if gain <= before * 1e-10 { stalls + 1 } else { 0 };
+                stalled = stalls >= 3;
+            }
+            None => stalled = true,
+        }
+    }
+    let limits = requests
+        .iter()
+        .zip(&iterates)
+        .enumerate()
+        .map(|(k, (r, it))| {
+            (!solver.converged(r, it)).then(|| {
+                let found = solver.diagnose(k, &shapes[k], &iterates, stalled, iterations);
+                // A limit the last step ran into explains better than "out of reach".
+                match (&found, &blocked) {
+                    (Limit::OutOfReach | Limit::NotConverged { .. }, Some((arm, limit))) if *arm == k => limit.clone(),
+                    _ => found,
+                }
+            })
+        })
+        .collect();
+    finish(&shapes, &iterates, limits, iterations, convex_steps)
+}

@@ -1,0 +1,354 @@
+//! One Gauss-Newton/SQP step: minimise the linearised, weighted tip error plus a
+//! damping term on the change of shape,
+//!
+//!   min 1/2 sum_a |J_a d_a - e_a|^2 + lambda/2 |d|^2
+//!
+//! subject to the bending cones |(u, v)_i + d_i| <= theta_max_i, a box trust region
+//! |d|_inf <= Delta, and linear rows a^T d <= b (cable travel and speed through the
+//! cable Jacobian, clearance through the disk Jacobians).
+//!
+//! The unconstrained minimiser comes from a direct solve. If it satisfies every
+//! constraint it is also the minimiser of the constrained convex problem, so it is
+//! taken as is; otherwise the whole program goes to `clarabel`, which makes the
+//! limits exact.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector, Vector2};
+
+use crate::shape::DOF;
+
+/// One solved arm's share of the step.
+pub(super) struct ArmBlock {
+    /// J^T J + lambda I.
+    pub hessian: SMatrix<f64, DOF, DOF>,
+    /// J^T e.
+    pub gradient: SVector<f64, DOF>,
+    /// Per section: the bending vector now and its limit.
+    pub cones: Vec<(Vector2<f64>, f64)>,
+    /// Shape coordinates held at their value (planar mode: every v).
+    pub fixed: Vec<usize>,
+}
+
+/// a^T d <= b over all solved arms' coordinates.
+pub(super) struct Row {
+    pub a: DVector<f64>,
+    pub b: f64,
+}
+
+pub(super) struct Program {
+    pub blocks: Vec<ArmBlock>,
+    pub rows: Vec<Row>,
+    pub trust_region: f64,
+}
+
+#[derive(Debug, Clone)]
+pub(super) enum StepError {
+    /// The constraints cannot all hold, even without moving.
+    Infeasible,
+    /// The solver gave up; its status, for the log.
+    Solver(#[allow(dead_code)] String),
+}
+
+/// Feasibility slack for the direct step's check: the convex program's own tolerance.
+const SLACK: f64 = 1e-12;
+
+impl Program {
+    fn size(&self) -> usize {
+        DOF * self.blocks.len()
+    }
+
+    /// The step, and whether it took the convex program.
+    pub fn solve(&self) -> Result<(DVector<f64>, bool), StepError> {
+        let direct = self.direct();
+        if self.admits(&direct) {
+            return Ok((direct, false));
+        }
+        self.convex().map(|d| (d, true))
+    }
+
+    /// The unconstrained minimiser, arm by arm (the objective does not couple them).
+    pub fn direct(&self) -> DVector<f64> {
+        let mut step = DVector::zeros(self.size());
+        for (k, block) in self.blocks.iter().enumerate() {
+            let mut h = block.hessian;
+            let mut g = block.gradient;
+            for &i in &block.fixed {
+                h.row_mut(i).fill(0.0);
+                h.column_mut(i).fill(0.0);
+                h[(i, i)] = 1.0;
+                g[i] = 0.0;
+            }
+            // lambda > 0 keeps H positive definite; LU is the fallback should it not be.
+            let d = h.cholesky().map(|c| c.solve(&g)).or_else(|| h.lu().solve(&g)).unwrap_or_else(SVector::zeros);
+            step.fixed_rows_mut::<DOF>(DOF * k).copy_from(&d);
+        }
+        step
+    }
+
+    /// Whether `d` satisfies every constraint of the program.
+    fn admits(&self, d: &DVector<f64>) -> bool {
+        if d.amax() > self.trust_region {
+            return false;
+        }
+        for (k, block) in self.blocks.iter().enumerate() {
+            for (i, (uv, max)) in block.cones.iter().enumerate() {
+                let moved = uv + Vector2::new(d[DOF * k + 2 * i], d[DOF * k + 2 * i + 1]);
+                if moved.norm() > max + SLACK {
+                    return false;
+                }
+            }
+        }
+        self.rows.iter().all(|r| r.a.dot(d) <= r.b + SLACK)
+    }
+
+    /// The full program through clarabel: A d + s = b with s in the cones.
+    fn convex(&self) -> Result<DVector<f64>, StepError> {
+        let n = self.size();
+        // Solve in whitened coordinates d = M y, M = |c| L^-T with H = L L^T and
+        // c = L^-1 g: the objective becomes 1/2 |y|^2 - (c/|c|)^T y, perfectly
+        // conditioned and of unit size whatever the step, so the solver's
+        // tolerances pin every direction of d alike, those held only by the
+        // damping included.
+        let mut m = DMatrix::zeros(n, n);
+        let mut c = DVector::zeros(n);
+        for (k, block) in self.blocks.iter().enumerate() {
+            let Some(chol) = block.hessian.cholesky() else {
+                return Err(StepError::Solver("objective not positive definite".into()));
+            };
+            let l = chol.l();
+            let l_inv_t = l.transpose().try_inverse().ok_or_else(|| StepError::Solver("singular objective".into()))?;
+            let ck = l.solve_lower_triangular(&block.gradient).unwrap_or_else(SVector::zeros);
+            m.view_mut((DOF * k, DOF * k), (DOF, DOF)).copy_from(&l_inv_t);
+            c.rows_mut(DOF * k, DOF).copy_from(&ck);
+        }
+        let size = c.norm();
+        if size == 0.0 || !size.is_finite() {
+            return Ok(DVector::zeros(n));
+        }
+        m *= size;
+        let p = DMatrix::<f64>::identity(n, n);
+        let q: Vec<f64> = c.iter().map(|v| -v / size).collect();
+        let mut a_rows: Vec<DVector<f64>> = Vec::new();
+        let mut b = Vec::new();
+        let mut cones = Vec::new();
+
+        let fixed: Vec<usize> =
+            self.blocks.iter().enumerate().flat_map(|(k, bl)| bl.fixed.iter().map(move |i| DOF * k + i)).collect();
+        for &i in &fixed {
+            a_rows.push(DVector::from_fn(n, |j, _| if j == i { 1.0 } else { 0.0 }));
+            b.push(0.0);
+        }
+        if !fixed.is_empty() {
+            cones.push(SupportedConeT::ZeroConeT(fixed.len()));
+        }
+
+        let linear = 2 * n + self.rows.len();
+        for i in 0..n {
+            for sign in [1.0, -1.0] {
+                a_rows.push(DVector::from_fn(n, |j, _| if j == i { sign } else { 0.0 }));
+                b.push(self.trust_region);
+            }
+        }
+        for row in &self.rows {
+            a_rows.push(row.a.clone());
+            b.push(row.b);
+        }
+        cones.push(SupportedConeT::NonnegativeConeT(linear));
+
+        for (k, block) in self.blocks.iter().enumerate() {
+            for (i, (uv, max)) in block.cones.iter().enumerate() {
+                // s = (theta_max, u + du, v + dv) in the second-order cone.
+                let (iu, iv) = (DOF * k + 2 * i, DOF * k + 2 * i + 1);
+                a_rows.push(DVector::zeros(n));
+                a_rows.push(DVector::from_fn(n, |j, _| if j == iu { -1.0 } else { 0.0 }));
+                a_rows.push(DVector::from_fn(n, |j, _| if j == iv { -1.0 } else { 0.0 }));
+                b.extend([*max, uv.x, uv.y]);
+                cones.push(SupportedConeT::SecondOrderConeT(3));
+            }
+        }
+
+        let a = DMatrix::from_fn(a_rows.len(), n, |i, j| a_rows[i][j]);
+        let p_csc = csc(&p, true);
+        let a_csc = csc(&(&a * &m), false);
+        let settings = DefaultSettings {
+            verbose: false,
+            tol_gap_abs: 1e-12,
+            tol_gap_rel: 1e-12,
+            tol_feas: 1e-12,
+            tol_ktratio: 1e-10,
+            ..DefaultSettings::default()
+        };
+        let mut solver = DefaultSolver::new(&p_csc, &q, &a_csc, &b, &cones, settings)
+            .map_err(|e| StepError::Solver(format!("{e:?}")))?;
+        solver.solve();
+        let sol = &solver.solution;
+        match sol.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                let x = &m * DVector::from_vec(sol.x.clone());
+                let layout = Layout { zero: fixed.len(), linear };
+                Ok(self.polish(&a, &b, layout, &sol.s, &sol.z).unwrap_or(x))
+            }
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Err(StepError::Infeasible),
+            other => Err(StepError::Solver(format!("{other:?}"))),
+        }
+    }
+
+    /// The interior-point answer is only as exact as its tolerance, and along
+    /// directions held only by the damping that is loose. Its active set is right,
+    /// though: solve the equality-constrained problem on that set exactly (the
+    /// bending cones by their tangent plane) and keep it if it is feasible.
+    fn polish(&self, a: &DMatrix<f64>, b: &[f64], layout: Layout, s: &[f64], z: &[f64]) -> Option<DVector<f64>> {
+        let n = self.size();
+        let mut rows: Vec<(DVector<f64>, f64)> = Vec::new();
+        for i in 0..layout.zero + layout.linear {
+            if i < layout.zero || z[i] > s[i] || s[i] <= 1e-9 * (1.0 + b[i].abs()) {
+                rows.push((a.row(i).transpose(), b[i]));
+            }
+        }
+        let mut offset = layout.zero + layout.linear;
+        for (k, block) in self.blocks.iter().enumerate() {
+            for (i, (uv, max)) in block.cones.iter().enumerate() {
+                let at = Vector2::new(s[offset + 1], s[offset + 2]);
+                if z[offset] > s[offset] - at.norm() && at.norm() > 0.0 {
+                    let normal = at / at.norm();
+                    let mut row = DVector::zeros(n);
+                    row[DOF * k + 2 * i] = normal.x;
+                    row[DOF * k + 2 * i + 1] = normal.y;
+                    rows.push((row, max - normal.dot(uv)));
+                }
+                offset += 3;
+            }
+        }
+        let m = rows.len();
+        let mut kkt = DMatrix::zeros(n + m, n + m);
+        let mut rhs = DVector::zeros(n + m);
+        for (k, block) in self.blocks.iter().enumerate() {
+            kkt.view_mut((DOF * k, DOF * k), (DOF, DOF)).copy_from(&block.hessian);
+            rhs.rows_mut(DOF * k, DOF).copy_from(&block.gradient);
+        }
+        for (r, (row, value)) in rows.iter().enumerate() {
+            kkt.view_mut((n + r, 0), (1, n)).copy_from(&row.transpose());
+            kkt.view_mut((0, n + r), (n, 1)).copy_from(row);
+            rhs[n + r] = *value;
+        }
+        let solution = kkt.lu().solve(&rhs)?;
+        let d = solution.rows(0, n).into_owned();
+        self.admits_loosely(&d).then_some(d)
+    }
+
+    /// `admits`, allowing the rounding of a solve and the tangent-plane cone.
+    fn admits_loosely(&self, d: &DVector<f64>) -> bool {
+        if !d.iter().all(|v| v.is_finite()) || d.amax() > self.trust_region * (1.0 + 1e-9) {
+            return false;
+        }
+        for (k, block) in self.blocks.iter().enumerate() {
+            for (i, (uv, max)) in block.cones.iter().enumerate() {
+                let moved = uv + Vector2::new(d[DOF * k + 2 * i], d[DOF * k + 2 * i + 1]);
+                if moved.norm() > max * (1.0 + 1e-6) {
+                    return false;
+                }
+            }
+            for &i in &block.fixed {
+                if d[DOF * k + i].abs() > 1e-12 {
+                    return false;
+                }
+            }
+        }
+        self.rows.iter().all(|r| r.a.dot(d) <= r.b + 1e-9 * (1.0 + r.b.abs()))
+    }
+}
+
+/// Where each kind of row sits in the program's A: zero cone, then nonnegative, then cones.
+#[derive(Clone, Copy)]
+struct Layout {
+    zero: usize,
+    linear: usize,
+}
+
+/// A dense matrix in compressed sparse columns, exact zeros left out; the upper
+/// triangle only for the objective.
+fn csc(m: &DMatrix<f64>, upper: bool) -> CscMatrix<f64> {
+    let mut colptr = vec![0];
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    for j in 0..m.ncols() {
+        let last = if upper { j + 1 } else { m.nrows() };
+        for i in 0..last {
+            if m[(i, j)] != 0.0 {
+                rowval.push(i);
+                nzval.push(m[(i, j)]);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    CscMatrix::new(m.nrows(), m.ncols(), colptr, rowval, nzval)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn block(seed: f64) -> ArmBlock {
+        let j = SMatrix::<f64, 6, 6>::from_fn(|r, c| ((r * 7 + c * 3) as f64 * seed).sin() * 100.0);
+        let e = SVector::<f64, 6>::from_fn(|r, _| (r as f64 + seed).cos());
+        ArmBlock {
+            hessian: j.transpose() * j + SMatrix::identity() * 1.0,
+            gradient: j.transpose() * e,
+            cones: vec![(Vector2::new(0.1, 0.0), 1.5); 3],
+            fixed: vec![],
+        }
+    }
+
+    #[test]
+    fn direct_and_convex_agree_when_nothing_binds() {
+        let program = Program { blocks: vec![block(0.3)], rows: vec![], trust_region: 10.0 };
+        let direct = program.direct();
+        assert!(program.admits(&direct));
+        let convex = program.convex().expect("solved");
+        // The same problem, so the same answer, to the solver's precision.
+        assert_relative_eq!(direct, convex, epsilon = 1e-8 * direct.amax());
+    }
+
+    #[test]
+    fn convex_program_holds_a_binding_row_exactly() {
+        let mut program = Program { blocks: vec![block(0.3)], rows: vec![], trust_region: 10.0 };
+        let free = program.direct();
+        // Allow a^T d only half of what the free step takes.
+        let a = DVector::from_fn(6, |i, _| 1.0 + i as f64);
+        let limit = 0.5 * a.dot(&free);
+        program.rows.push(Row { a: a.clone(), b: limit });
+        let (step, used_qp) = program.solve().expect("solved");
+        assert!(used_qp);
+        // One active row has the closed form d = d* - H^-1 a (a^T d* - b) / (a^T H^-1 a).
+        let h = DMatrix::from_fn(6, 6, |i, j| program.blocks[0].hessian[(i, j)]);
+        let h_inv_a = h.clone().cholesky().expect("positive definite").solve(&a);
+        let expected = &free - &h_inv_a * ((a.dot(&free) - limit) / a.dot(&h_inv_a));
+        assert_relative_eq!(a.dot(&step), limit, epsilon = 1e-9 * limit.abs().max(1.0));
+        assert_relative_eq!(step, expected, epsilon = 1e-7 * expected.amax().max(1e-3));
+    }
+
+    #[test]
+    fn convex_program_holds_the_bending_cone() {
+        let mut b = block(0.7);
+        b.cones[1] = (Vector2::new(0.0, 0.0), 1e-3);
+        let program = Program { blocks: vec![b], rows: vec![], trust_region: 10.0 };
+        let (step, _) = program.solve().expect("solved");
+        assert!(Vector2::new(step[2], step[3]).norm() <= 1e-3 + 1e-8);
+    }
+
+    #[test]
+    fn fixed_coordinates_do_not_move_in_either_solve() {
+        let mut b = block(0.5);
+        b.fixed = vec![1, 3, 5];
+        let program = Program { blocks: vec![b], rows: vec![], trust_region: 10.0 };
+        let direct = program.direct();
+        let convex = program.convex().expect("solved");
+        for i in [1, 3, 5] {
+            assert_eq!(direct[i], 0.0);
+            assert!(convex[i].abs() < 1e-9);
+        }
+        assert_relative_eq!(direct, convex, epsilon = 1e-8 * direct.amax());
+    }
+}
