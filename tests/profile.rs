@@ -167,7 +167,7 @@ fn disks_that_would_touch_at_the_bending_limit() {
     let touch = error.problems().iter().find(|p| matches!(p.problem, Problem::DisksTouch { .. }));
     let Some(touch) = touch else { panic!("{error}") };
     assert!(touch.field.ends_with("section 1 (base) / theta_max_deg"), "{}", touch.field);
-    assert!(error.to_string().contains("lower theta_max_deg or use more segments"));
+    assert!(error.to_string().contains("lower theta_max_deg, use more segments, or check the disk diameter"));
 }
 
 #[test]
@@ -208,10 +208,10 @@ fn an_arm_needs_three_sections() {
     text.replace_range(start..end, "");
     let error = Profile::from_toml(&text, FILE).expect_err("refused");
     let problems = error.problems();
-    assert!(problems.iter().any(|p| p.problem == Problem::WrongCount { expected: 3, found: 2, what: "sections" }));
-    for motor in [7, 8, 9] {
-        assert!(problems.iter().any(|p| p.problem == Problem::MotorUnused { motor }), "{error}");
-    }
+    // Only the real problem: not "motor N drives nothing" for the arm's unread
+    // motors, nor "the spindle names a missing arm".
+    assert_eq!(problems.len(), 1, "{error}");
+    assert_eq!(problems[0].problem, Problem::WrongCount { expected: 3, found: 2, what: "sections" });
 }
 
 #[test]
@@ -237,8 +237,21 @@ fn every_problem_is_reported_in_line_order() {
 }
 
 #[test]
-fn unreadable_file_names_the_path() {
+fn unreadable_file_names_the_path_in_words() {
     let error = Profile::load(std::path::Path::new("/nonexistent/robot.toml")).expect_err("refused");
     assert!(matches!(error, ProfileError::Read { .. }));
-    assert!(error.to_string().contains("/nonexistent/robot.toml"));
+    let text = error.to_string();
+    assert!(text.contains("/nonexistent/robot.toml: there is no such file"), "{text}");
+    assert!(!text.contains("os error"), "{text}");
+    let error = Profile::load(std::path::Path::new("/tmp")).expect_err("refused");
+    assert!(error.to_string().contains("it is a directory"), "{error}");
+}
+
+#[test]
+fn syntax_errors_speak_plainly_and_quote_the_line() {
+    let (error, _) = refused(&[("length_mm = 210.0", "length_mm = \"210\"")]);
+    let text = error.to_string();
+    assert!(text.contains("expected a number") && text.contains("(in `length_mm = \"210\"`)"), "{text}");
+    let (error, _) = refused(&[("hinge_width_mm = 6.0", "hinge_widht_mm = 6.0")]);
+    assert!(error.to_string().contains("check the spelling"), "{error}");
 }
