@@ -386,6 +386,34 @@ impl Solver<'_> {
         }
     }
 
+    /// The bend of one straight section's coordinate that leaves the least error,
+    /// sized for the error (pulling in by e needs a bend of about sqrt(2 e / L)).
+    fn escape(&self, shapes: &[ArmShape], iterates: &[Iterate]) -> Option<DVector<f64>> {
+        let n = DOF * self.requests.len();
+        let mut best: Option<(f64, DVector<f64>)> = None;
+        for (k, (r, it)) in self.requests.iter().zip(iterates).enumerate() {
+            let reach: f64 = r.arm.sections.iter().map(|s| s.length).sum();
+            let size = (2.0 * it.task.position_error / reach).sqrt().clamp(1e-6, self.settings.trust_region);
+            for j in 0..DOF {
+                let planar_v = r.mode == Mode::Planar && j % 2 == 1;
+                if planar_v || shapes[k].theta(j / 2) > size {
+                    continue;
+                }
+                for sign in [1.0, -1.0] {
+                    let mut step = DVector::zeros(n);
+                    step[DOF * k + j] = sign * size;
+                    let trial: Vec<ArmShape> =
+                        shapes.iter().enumerate().map(|(a, q)| ArmShape(q.0 + step.rows(DOF * a, DOF))).collect();
+                    let c = cost(&self.evaluate(&trial));
+                    if best.as_ref().is_none_or(|(b, _)| c < *b) {
+                        best = Some((c, step));
+                    }
+                }
+            }
+        }
+        best.map(|(_, step)| step)
+    }
+
     /// Why arm `k` stopped short at this iterate: the constraint that is tight.
     fn diagnose(&self, k: usize, shape: &ArmShape, iterates: &[Iterate], stalled: bool, iterations: usize) -> Limit {
         let r = &self.requests[k];
@@ -472,7 +500,10 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
 
     let mut iterations = 0;
     let mut convex_steps = 0;
+    // The best shapes seen: an escape from a saddle may lead nowhere better.
+    let mut best = (cost(&iterates), shapes.clone());
     let mut stalls = 0;
+    let mut escapes = 0;
     let mut stalled = false;
     let mut blocked: Option<(usize, Limit)> = None;
     loop {
@@ -496,6 +527,13 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 continue;
             }
         };
+        // No first-order way forward, yet not there: a saddle such as pulling a
+        // straight arm's tip in along its axis. Bend out of it.
+        // The escape may raise the error for a step; the next steps bring it down.
+        let escape = if step.amax() < 1e-12 && escapes < 2 { solver.escape(&shapes, &iterates) } else { None };
+        let escaping = escape.is_some();
+        escapes += usize::from(escaping);
+        let step = escape.unwrap_or(step);
         // Halve the step until the true (not linearised) limits hold and the error
         // does not grow.
         let mut alpha = 1.0;
@@ -520,7 +558,7 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 .collect();
             let next = solver.evaluate(&candidate);
             match solver.violation(&candidate, &next) {
-                None if cost(&next) <= before * (1.0 + 1e-12) => {
+                None if escaping || cost(&next) <= before * (1.0 + 1e-12) => {
                     accepted = Some((candidate, next));
                     break;
                 }
@@ -532,14 +570,21 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
         match accepted {
             Some((candidate, next)) => {
                 blocked = None;
-                let gain = before - cost(&next);
+                let gain = if escaping { before } else { before - cost(&next) };
                 shapes = candidate;
                 iterates = next;
+                if cost(&iterates) < best.0 {
+                    best = (cost(&iterates), shapes.clone());
+                }
                 stalls = if gain <= before * 1e-10 { stalls + 1 } else { 0 };
                 stalled = stalls >= 3;
             }
             None => stalled = true,
         }
+    }
+    if best.0 < cost(&iterates) {
+        shapes = best.1;
+        iterates = solver.evaluate(&shapes);
     }
     let limits = requests
         .iter()
