@@ -176,3 +176,163 @@ fn axis_mode_leaves_the_roll_free() {
     let reached = tool_pose(arm, &solution.shape);
     assert!((reached.rotation * Vec3::z()).angle(&(pose.rotation * Vec3::z())) < 1e-8);
 }
+
+/// A working shape for the left arm, inside its limits, its tool between the arms
+/// (x = -5 mm), chosen where the pose Jacobian is well conditioned: a continuum
+/// arm rolls its tool only by combining bends, so at many shapes a fixed
+/// orientation makes small moves need large changes of shape.
+fn working_shape(_profile: &Profile) -> ArmShape {
+    let d = f64::to_radians;
+    ArmShape::from_theta_phi([(d(37.1), d(-118.0)), (d(42.4), d(43.0)), (d(45.6), d(19.0))])
+}
+
+fn line(from: Vec3, to: Vec3, step: f64) -> Vec<Vec3> {
+    let n = ((to - from).norm() / step).ceil() as usize;
+    (0..=n).map(|i| from + (to - from) * (i as f64 / n as f64)).collect()
+}
+
+fn paths(centre: Vec3) -> Vec<(&'static str, Vec<Vec3>)> {
+    let circle: Vec<Vec3> = {
+        let r = 10.0;
+        let n = (2.0 * PI * r / 0.5).ceil() as usize;
+        (0..=n)
+            .map(|i| {
+                centre
+                    + Vec3::new(
+                        r * (2.0 * PI * i as f64 / n as f64).cos() - r,
+                        r * (2.0 * PI * i as f64 / n as f64).sin(),
+                        0.0,
+                    )
+            })
+            .collect()
+    };
+    let corners = [
+        Vec3::zeros(),
+        Vec3::new(20.0, 0.0, 0.0),
+        Vec3::new(20.0, 20.0, 0.0),
+        Vec3::new(0.0, 20.0, 0.0),
+        Vec3::zeros(),
+    ];
+    let square: Vec<Vec3> = corners.windows(2).flat_map(|w| line(centre + w[0], centre + w[1], 0.5)).collect();
+    vec![("line", line(centre, centre + Vec3::new(12.0, -10.0, -12.0), 0.5)), ("circle", circle), ("square", square)]
+}
+
+#[test]
+fn paths_half_a_millimetre_apart_give_continuous_shapes() {
+    let profile = profile();
+    let arm = profile.arm("left").expect("left");
+    let settings = Settings::new(&profile);
+    let start = working_shape(&profile);
+    let home = tool_pose(arm, &start);
+    for mode in [Mode::Pose, Mode::Axis] {
+        for (name, points) in paths(home.translation.vector) {
+            let mut shape = start;
+            let mut phi: Vec<f64> = (0..3).map(|i| shape.phi(i)).collect();
+            for (k, p) in points.iter().enumerate() {
+                let target = Target { position: *p, rotation: home.rotation };
+                let solution = solve(&request(&profile, arm, shape, target, mode), None, &settings);
+                assert!(solution.reached, "{name} {mode:?} point {k}: {:?}", solution.limit);
+                assert_feasible(&profile, arm, &solution.shape, None);
+                let next = solution.shape;
+                for i in 0..3 {
+                    let unwrapped = next.phi_unwrapped(i, phi[i]);
+                    if shape.theta(i) > 5f64.to_radians() && next.theta(i) > 5f64.to_radians() {
+                        let jump = (unwrapped - phi[i]).abs().to_degrees();
+                        assert!(jump <= 10.0, "{name} {mode:?} point {k}: phi of section {i} jumped {jump} degrees");
+                    }
+                    phi[i] = unwrapped;
+                }
+                let change = (cable_lengths(arm, &next) - cable_lengths(arm, &shape)).amax();
+                assert!(change <= 5.0, "{name} {mode:?} point {k}: a cable moved {change} mm");
+                shape = next;
+            }
+        }
+    }
+}
+
+#[test]
+fn the_other_arm_stops_the_solver_with_the_clearance_named() {
+    let profile = profile();
+    let left = profile.arm("left").expect("left");
+    let right = profile.arm("right").expect("right");
+    let settings = Settings::new(&profile);
+    let obstacle = Obstacle { arm: right, shape: ArmShape::straight() };
+    let start = working_shape(&profile);
+    // Straight through the right arm, which stands at x = +80.
+    let target = Target::with_axis(Vec3::new(80.0, 0.0, 500.0), Vec3::z()).expect("axis");
+    let solution = solve(&request(&profile, left, start, target, Mode::Position), Some(&obstacle), &settings);
+    assert!(!solution.reached);
+    let Some(Limit::Clearance { distance_mm, other }) = &solution.limit else { panic!("{:?}", solution.limit) };
+    assert_eq!(other, "right");
+    assert!((distance_mm - profile.clearance_margin).abs() < 0.1, "{distance_mm}");
+    assert_eq!(solution.limit.as_ref().map(ToString::to_string), Some(format!("{distance_mm:.1} mm from right arm")));
+    assert_feasible(&profile, left, &solution.shape, Some((right, &obstacle.shape)));
+}
+
+#[test]
+fn both_arms_solved_together_keep_clear_of_each_other() {
+    let profile = profile();
+    let left = profile.arm("left").expect("left");
+    let right = profile.arm("right").expect("right");
+    let settings = Settings::new(&profile);
+    let start_left = working_shape(&profile);
+    let start_right = ArmShape::from_theta_phi([(0.2, 0.0), (0.0, 0.0), (0.0, 0.0)]);
+    assert_feasible(&profile, left, &start_left, Some((right, &start_right)));
+    let l = tool_pose(left, &start_left).translation.vector;
+    let r = tool_pose(right, &start_right).translation.vector;
+    // Both reach for the same point between them, tool axes along z: their tip
+    // disks would have to sit 10 mm apart (the tool frames are 40 and 30 mm long).
+    let meet = (l + r) / 2.0;
+    let a = request(&profile, left, start_left, Target::with_axis(meet, Vec3::z()).expect("axis"), Mode::Axis);
+    let b = request(&profile, right, start_right, Target::with_axis(meet, Vec3::z()).expect("axis"), Mode::Axis);
+    let [sa, sb] = solve_pair(&a, &b, &settings);
+    assert!(!sa.reached || !sb.reached);
+    assert!(matches!(sa.limit, Some(Limit::Clearance { .. })) || matches!(sb.limit, Some(Limit::Clearance { .. })));
+    assert_feasible(&profile, left, &sa.shape, Some((right, &sb.shape)));
+}
+
+#[test]
+fn cable_speed_limit_holds_each_cable_to_speed_times_step_time() {
+    let profile = profile();
+    let arm = profile.arm("left").expect("left");
+    let mut settings = Settings::new(&profile);
+    settings.step_time = Some(0.01);
+    let start = working_shape(&profile);
+    let home = tool_pose(arm, &start);
+    let target = Target { position: home.translation.vector + Vec3::new(10.0, 0.0, 0.0), rotation: home.rotation };
+    let solution = solve(&request(&profile, arm, start, target, Mode::Pose), None, &settings);
+    assert!(!solution.reached);
+    assert!(matches!(solution.limit, Some(Limit::CableSpeed { .. })), "{:?}", solution.limit);
+    let motors = arm_motors(&profile, arm).expect("motors");
+    let moved = cable_lengths(arm, &solution.shape) - cable_lengths(arm, &start);
+    for c in 0..CABLES {
+        assert!(moved[c].abs() <= motors[c].speed_limit * 0.01 + 1e-9, "cable {c} moved {}", moved[c]);
+    }
+}
+
+#[test]
+fn cable_travel_limit_is_respected_and_named() {
+    let profile = profile();
+    let arm = profile.arm("left").expect("left");
+    let settings = Settings::new(&profile);
+    let mut req = request(
+        &profile,
+        arm,
+        ArmShape::straight(),
+        Target::from_pose(&tool_pose(arm, &ArmShape::straight())),
+        Mode::Pose,
+    );
+    // Motor 1 with only 2 mm of travel each way.
+    let mut tight = *req.motors[0];
+    tight.travel = [-2.0, 2.0];
+    req.motors[0] = &tight;
+    // A pose that needs cable 1 to shorten by about 18 mm * 0.6 rad.
+    let goal = ArmShape::from_theta_phi([(0.6, 80f64.to_radians()), (0.0, 0.0), (0.0, 0.0)]);
+    req.target = Target::from_pose(&tool_pose(arm, &goal));
+    req.start = ArmShape::from_theta_phi([(0.05, 80f64.to_radians()), (0.0, 0.0), (0.0, 0.0)]);
+    let solution = solve(&req, None, &settings);
+    assert!(!solution.reached);
+    assert_eq!(solution.limit, Some(Limit::CableTravel { cable: 0, motor: 1 }));
+    let change = cable_lengths(arm, &solution.shape) - straight_lengths(arm);
+    assert!(change[0] >= -2.0 - 1e-9, "{}", change[0]);
+}

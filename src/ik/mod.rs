@@ -107,7 +107,8 @@ pub struct Settings {
     pub position_tolerance: f64,
     /// ... and this close in the angle the mode constrains, rad.
     pub rotation_tolerance: f64,
-    /// lambda, mm^2 per rad^2: damping of the change of shape.
+    /// lambda, mm^2 per rad^2: damping of the change of shape, in full while the
+    /// error is 1 mm or more, in proportion below.
     pub damping: f64,
     /// mm per rad: the weight of rotation errors against position errors.
     pub rotation_scale: f64,
@@ -288,21 +289,24 @@ impl Solver<'_> {
         closest_pairs((0, &iterates[0].disks), other, s.clearance_margin, s.clearance_activation, 12)
     }
 
-    fn program(&self, shapes: &[ArmShape], iterates: &[Iterate]) -> Program {
+    fn program(&self, shapes: &[ArmShape], iterates: &[Iterate], delta: f64) -> Program {
         let s = self.settings;
         let n = DOF * self.requests.len();
-        let delta = s.trust_region;
         let mut blocks = Vec::new();
         let mut rows = Vec::new();
         for (k, ((r, shape), it)) in self.requests.iter().zip(shapes).zip(iterates).enumerate() {
             let j = &it.task.jacobian;
+            // Levenberg-Marquardt in the manner of Fan and Yuan: the damping shrinks
+            // with the error (weighted, mm), so a near-singular shape still
+            // converges fast, while a jog's first step is damped in full.
+            let damping = s.damping * it.task.error.norm().min(1.0);
             let mut cones = Vec::new();
             for (i, section) in r.arm.sections.iter().enumerate() {
                 cones.push((shape.uv(i), section.theta_max));
             }
             let fixed = if r.mode == Mode::Planar { (0..SECTIONS).map(|i| 2 * i + 1).collect() } else { Vec::new() };
             blocks.push(ArmBlock {
-                hessian: j.transpose() * j + nalgebra::SMatrix::<f64, DOF, DOF>::identity() * s.damping,
+                hessian: j.transpose() * j + nalgebra::SMatrix::<f64, DOF, DOF>::identity() * damping.max(1e-14),
                 gradient: j.transpose() * it.task.error,
                 cones,
                 fixed,
@@ -425,7 +429,7 @@ impl Solver<'_> {
             }
         }
         if let Some((gap, distance)) = self.tightest(iterates)
-            && gap < 0.05
+            && gap < 0.25
         {
             return Limit::Clearance { distance_mm: distance, other: self.other_name(k) };
         }
@@ -505,6 +509,9 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
     let mut stalls = 0;
     let mut escapes = 0;
     let mut stalled = false;
+    // The trust region shrinks when the linearisation misled a step and grows
+    // back when a full step was taken.
+    let mut trust = settings.trust_region;
     let mut blocked: Option<(usize, Limit)> = None;
     loop {
         if requests.iter().zip(&iterates).all(|(r, it)| solver.converged(r, it)) {
@@ -515,11 +522,11 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
         }
         iterations += 1;
         let before = cost(&iterates);
-        let program = solver.program(&shapes, &iterates);
-        let step = match program.solve() {
+        let program = solver.program(&shapes, &iterates, trust);
+        let (step, constrained) = match program.solve() {
             Ok((step, convex)) => {
                 convex_steps += usize::from(convex);
-                step
+                (step, convex)
             }
             Err(error) => {
                 tracing::debug!(iterations, ?error, "ik: no step");
@@ -530,6 +537,11 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
         // No first-order way forward, yet not there: a saddle such as pulling a
         // straight arm's tip in along its axis. Bend out of it.
         // The escape may raise the error for a step; the next steps bring it down.
+        // (A zero step from the convex program is a constrained optimum, not a saddle.)
+        if constrained && step.amax() < 1e-12 {
+            stalled = true;
+            continue;
+        }
         let escape = if step.amax() < 1e-12 && escapes < 2 { solver.escape(&shapes, &iterates) } else { None };
         let escaping = escape.is_some();
         escapes += usize::from(escaping);
@@ -567,6 +579,13 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
             }
             alpha *= 0.5;
         }
+        trust = if alpha < 1.0 {
+            (trust * alpha).max(1e-6)
+        } else if step.amax() >= 0.99 * trust {
+            (2.0 * trust).min(settings.trust_region)
+        } else {
+            trust
+        };
         match accepted {
             Some((candidate, next)) => {
                 blocked = None;
@@ -576,7 +595,10 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 if cost(&iterates) < best.0 {
                     best = (cost(&iterates), shapes.clone());
                 }
-                stalls = if gain <= before * 1e-10 { stalls + 1 } else { 0 };
+                // Against a limit, the best feasible shape is approached ever more
+                // slowly; it is good enough once a step gains almost nothing.
+                let enough = if constrained { 1e-6 } else { 1e-10 };
+                stalls = if gain <= before * enough { stalls + 1 } else { 0 };
                 stalled = stalls >= 3;
             }
             None => stalled = true,

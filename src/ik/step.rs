@@ -173,10 +173,11 @@ impl Program {
         let a_csc = csc(&(&a * &m), false);
         let settings = DefaultSettings {
             verbose: false,
-            tol_gap_abs: 1e-12,
-            tol_gap_rel: 1e-12,
-            tol_feas: 1e-12,
-            tol_ktratio: 1e-10,
+            // The polish below makes the answer exact on the active set; the
+            // interior point only has to find that set.
+            tol_gap_abs: 1e-9,
+            tol_gap_rel: 1e-9,
+            tol_feas: 1e-9,
             ..DefaultSettings::default()
         };
         let mut solver = DefaultSolver::new(&p_csc, &q, &a_csc, &b, &cones, settings)
