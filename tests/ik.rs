@@ -234,13 +234,13 @@ fn paths_half_a_millimetre_apart_give_continuous_shapes() {
                 assert!(solution.reached, "{name} {mode:?} point {k}: {:?}", solution.limit);
                 assert_feasible(&profile, arm, &solution.shape, None);
                 let next = solution.shape;
-                for i in 0..3 {
-                    let unwrapped = next.phi_unwrapped(i, phi[i]);
+                for (i, previous) in phi.iter_mut().enumerate() {
+                    let unwrapped = next.phi_unwrapped(i, *previous);
                     if shape.theta(i) > 5f64.to_radians() && next.theta(i) > 5f64.to_radians() {
-                        let jump = (unwrapped - phi[i]).abs().to_degrees();
+                        let jump = (unwrapped - *previous).abs().to_degrees();
                         assert!(jump <= 10.0, "{name} {mode:?} point {k}: phi of section {i} jumped {jump} degrees");
                     }
-                    phi[i] = unwrapped;
+                    *previous = unwrapped;
                 }
                 let change = (cable_lengths(arm, &next) - cable_lengths(arm, &shape)).amax();
                 assert!(change <= 5.0, "{name} {mode:?} point {k}: a cable moved {change} mm");
