@@ -26,6 +26,49 @@ fn gap(a: &Disk, b: &Disk, margin: f64) -> (f64, Vec3) {
     (distance - a.radius - b.radius - margin, normal)
 }
 
+/// A section's disks, bounded: every disk of a section lies within half its
+/// length (along the backbone, so also in space) of its middle disk.
+struct Bound {
+    /// The section's disks, as a range of the chain's.
+    range: std::ops::Range<usize>,
+    centre: Vec3,
+    radius: f64,
+}
+
+/// The disks of a chain grouped by section, each group with its bounding sphere.
+fn bounds(disks: &[Disk]) -> Vec<Bound> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    while start < disks.len() {
+        let section = disks[start].index.section;
+        let end = disks[start..].iter().position(|d| d.index.section != section).map_or(disks.len(), |k| start + k);
+        let group = &disks[start..end];
+        let middle = group[group.len() / 2].centre().coords;
+        let radius = group.iter().map(|d| (d.centre().coords - middle).norm() + d.radius).fold(0.0, f64::max);
+        out.push(Bound { range: start..end, centre: middle, radius });
+        start = end;
+    }
+    out
+}
+
+/// Every pair of disks (as indices) that may lie within `reach` of the margin,
+/// section pair by section pair, skipping sections whose bounding spheres are farther.
+fn near_pairs(a: &[Disk], b: &[Disk], margin: f64, reach: f64) -> Vec<(usize, usize)> {
+    let (ba, bb) = (bounds(a), bounds(b));
+    let mut out = Vec::new();
+    for sa in &ba {
+        for sb in &bb {
+            if (sa.centre - sb.centre).norm() - sa.radius - sb.radius - margin > reach {
+                continue;
+            }
+            for ia in sa.range.clone() {
+                out.extend(sb.range.clone().map(|ib| (ia, ib)));
+            }
+        }
+    }
+    out
+}
+
 /// For each disk of arm a, its nearest disk of arm b, if within `activation` of
 /// the margin; the `most` tightest of those.
 pub(super) fn closest_pairs(
@@ -35,29 +78,28 @@ pub(super) fn closest_pairs(
     activation: f64,
     most: usize,
 ) -> Vec<Pair> {
-    let mut pairs: Vec<Pair> = disks_a
-        .iter()
-        .filter_map(|da| {
-            disks_b
-                .iter()
-                .map(|db| (gap(da, db, margin), db.index))
-                .min_by(|x, y| x.0.0.total_cmp(&y.0.0))
-                .filter(|((g, _), _)| *g < activation)
-                .map(|((g, normal), disk_b)| Pair { a, disk_a: da.index, b, disk_b, normal, gap: g })
-        })
-        .collect();
+    let mut nearest: Vec<Option<Pair>> = vec![None; disks_a.len()];
+    for (ia, ib) in near_pairs(disks_a, disks_b, margin, activation) {
+        let (g, normal) = gap(&disks_a[ia], &disks_b[ib], margin);
+        if g < activation && nearest[ia].is_none_or(|p| g < p.gap) {
+            let (disk_a, disk_b) = (disks_a[ia].index, disks_b[ib].index);
+            nearest[ia] = Some(Pair { a, disk_a, b, disk_b, normal, gap: g });
+        }
+    }
+    let mut pairs: Vec<Pair> = nearest.into_iter().flatten().collect();
     pairs.sort_by(|x, y| x.gap.total_cmp(&y.gap));
     pairs.truncate(most);
     pairs
 }
 
-/// The tightest pair of two chains: (gap beyond the margin, surface distance d - r1 - r2).
-pub(super) fn tightest(disks_a: &[Disk], disks_b: &[Disk], margin: f64) -> (f64, f64) {
-    let mut least = f64::INFINITY;
-    for da in disks_a {
-        for db in disks_b {
-            least = least.min(gap(da, db, margin).0);
-        }
-    }
+/// The tightest pair of two chains: (gap beyond the margin, surface distance
+/// d - r1 - r2). Pairs farther than `beyond` past the margin are not looked at,
+/// so a result above `beyond` only says "clear by at least that".
+pub(super) fn tightest(disks_a: &[Disk], disks_b: &[Disk], margin: f64, beyond: f64) -> (f64, f64) {
+    let least = near_pairs(disks_a, disks_b, margin, beyond)
+        .into_iter()
+        .map(|(ia, ib)| gap(&disks_a[ia], &disks_b[ib], margin).0)
+        .fold(f64::INFINITY, f64::min)
+        .min(beyond);
     (least, least + margin)
 }

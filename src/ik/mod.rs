@@ -228,7 +228,23 @@ pub fn solve(request: &Request, other: Option<&Obstacle>, settings: &Settings) -
 }
 
 /// Solve both arms together, each keeping clear of the other as both move.
+///
+/// While the arms are far apart (no disk pair within the clearance activation)
+/// each is solved alone with the other held at its start, which is faster and
+/// lets one arm reach its target while the other is stopped; if the two answers
+/// then come too close, they are solved again together.
 pub fn solve_pair(first: &Request, second: &Request, settings: &Settings) -> [Solution; 2] {
+    let apart = |a: &ArmShape, b: &ArmShape, beyond: f64| {
+        let (gap, _) = tightest(&disks(first.arm, a), &disks(second.arm, b), settings.clearance_margin, beyond);
+        gap >= beyond
+    };
+    if apart(&first.start, &second.start, settings.clearance_activation) {
+        let a = solve(first, Some(&Obstacle { arm: second.arm, shape: second.start }), settings);
+        let b = solve(second, Some(&Obstacle { arm: first.arm, shape: first.start }), settings);
+        if apart(&a.shape, &b.shape, 0.0) {
+            return [a, b];
+        }
+    }
     let mut out = run(&[*first, *second], None, settings);
     let second = out.swap_remove(1);
     [out.swap_remove(0), second]
@@ -379,7 +395,7 @@ impl Solver<'_> {
             Some((_, d)) => d.as_slice(),
             None => iterates[1].disks.as_slice(),
         };
-        Some(tightest(&iterates[0].disks, other, self.settings.clearance_margin))
+        Some(tightest(&iterates[0].disks, other, self.settings.clearance_margin, self.settings.clearance_activation))
     }
 
     fn other_name(&self, k: usize) -> String {
@@ -453,6 +469,19 @@ impl Solver<'_> {
     }
 }
 
+/// A shape with every section's bend brought back inside its limit.
+fn clamp_bending(arm: &Arm, mut q: nalgebra::Vector6<f64>) -> ArmShape {
+    for (i, section) in arm.sections.iter().enumerate() {
+        let uv = Vector2::new(q[2 * i], q[2 * i + 1]);
+        if uv.norm() > section.theta_max {
+            let clamped = uv * (section.theta_max / uv.norm());
+            q[2 * i] = clamped.x;
+            q[2 * i + 1] = clamped.y;
+        }
+    }
+    ArmShape(q)
+}
+
 /// `v` placed in arm `k`'s block of a vector over all solved arms.
 fn spread(n: usize, k: usize, v: &nalgebra::SVector<f64, DOF>) -> DVector<f64> {
     let mut out = DVector::zeros(n);
@@ -506,7 +535,7 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
     let mut convex_steps = 0;
     // The best shapes seen: an escape from a saddle may lead nowhere better.
     let mut best = (cost(&iterates), shapes.clone());
-    let mut stalls = 0;
+    let mut history = vec![cost(&iterates)];
     let mut escapes = 0;
     let mut stalled = false;
     // The trust region shrinks when the linearisation misled a step and grows
@@ -546,42 +575,49 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
         let escaping = escape.is_some();
         escapes += usize::from(escaping);
         let step = escape.unwrap_or(step);
-        // Halve the step until the true (not linearised) limits hold and the error
-        // does not grow.
-        let mut alpha = 1.0;
-        let mut accepted = None;
-        for _ in 0..10 {
+        // The true (not linearised) limits must hold: where the full step crosses
+        // one, bisect for the longest step that does not, so that the next step
+        // starts at the limit. Where the error grows instead, the linearisation
+        // misled: halve, and shrink the trust region.
+        let take = |alpha: f64| {
             let candidate: Vec<ArmShape> = shapes
                 .iter()
                 .zip(requests)
                 .enumerate()
-                .map(|(k, (shape, r))| {
-                    let mut q = shape.0 + step.rows(DOF * k, DOF) * alpha;
-                    for (i, section) in r.arm.sections.iter().enumerate() {
-                        let uv = Vector2::new(q[2 * i], q[2 * i + 1]);
-                        if uv.norm() > section.theta_max {
-                            let clamped = uv * (section.theta_max / uv.norm());
-                            q[2 * i] = clamped.x;
-                            q[2 * i + 1] = clamped.y;
-                        }
-                    }
-                    ArmShape(q)
-                })
+                .map(|(k, (shape, r))| clamp_bending(r.arm, shape.0 + step.rows(DOF * k, DOF) * alpha))
                 .collect();
             let next = solver.evaluate(&candidate);
-            match solver.violation(&candidate, &next) {
-                None if escaping || cost(&next) <= before * (1.0 + 1e-12) => {
-                    accepted = Some((candidate, next));
+            let violation = solver.violation(&candidate, &next);
+            (candidate, next, violation)
+        };
+        let mut alpha = 1.0;
+        let mut accepted = None;
+        let mut misled = false;
+        for _ in 0..10 {
+            let (candidate, next, violation) = take(alpha);
+            if let Some(v) = violation {
+                blocked = Some(v);
+                let (mut feasible, mut infeasible) = (0.0, alpha);
+                for _ in 0..12 {
+                    let mid = 0.5 * (feasible + infeasible);
+                    if take(mid).2.is_none() { feasible = mid } else { infeasible = mid }
+                }
+                if feasible == 0.0 {
                     break;
                 }
-                None => {}
-                Some(v) => blocked = Some(v),
+                alpha = feasible;
+                continue;
             }
+            if escaping || cost(&next) <= before * (1.0 + 1e-12) {
+                accepted = Some((candidate, next));
+                break;
+            }
+            misled = true;
             alpha *= 0.5;
         }
-        trust = if alpha < 1.0 {
+        trust = if misled {
             (trust * alpha).max(1e-6)
-        } else if step.amax() >= 0.99 * trust {
+        } else if alpha == 1.0 && step.amax() >= 0.99 * trust {
             (2.0 * trust).min(settings.trust_region)
         } else {
             trust
@@ -595,11 +631,16 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 if cost(&iterates) < best.0 {
                     best = (cost(&iterates), shapes.clone());
                 }
-                // Against a limit, the best feasible shape is approached ever more
-                // slowly; it is good enough once a step gains almost nothing.
-                let enough = if constrained { 1e-6 } else { 1e-10 };
-                stalls = if gain <= before * enough { stalls + 1 } else { 0 };
-                stalled = stalls >= 3;
+                // Towards a reachable target the error falls fast (quadratically at
+                // the end); against a limit or the workspace boundary the best shape
+                // is approached ever more slowly, and is good enough once three
+                // steps together gain less than a tenth. (An escape starts afresh.)
+                if escaping {
+                    history.clear();
+                }
+                history.push(cost(&iterates));
+                let n = history.len();
+                stalled = (!escaping && gain <= 0.0) || (n > 3 && history[n - 1] > 0.9 * history[n - 4]);
             }
             None => stalled = true,
         }

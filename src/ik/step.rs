@@ -9,8 +9,9 @@
 //!
 //! The unconstrained minimiser comes from a direct solve. If it satisfies every
 //! constraint it is also the minimiser of the constrained convex problem, so it is
-//! taken as is; otherwise the whole program goes to `clarabel`, which makes the
-//! limits exact.
+//! taken as is (shortened along itself if it leaves the trust region, which only
+//! guards the linearisation); otherwise the whole program goes to `clarabel`,
+//! which makes the limits exact.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -60,7 +61,14 @@ impl Program {
 
     /// The step, and whether it took the convex program.
     pub fn solve(&self) -> Result<(DVector<f64>, bool), StepError> {
-        let direct = self.direct();
+        let mut direct = self.direct();
+        // A free step longer than the trust region is shortened along itself: the
+        // region only guards the linearisation, and the shortened step is still
+        // feasible (the constraints are convex and hold at d = 0).
+        let longest = direct.amax();
+        if longest > self.trust_region {
+            direct *= self.trust_region / longest;
+        }
         if self.admits(&direct) {
             return Ok((direct, false));
         }
