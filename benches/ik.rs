@@ -84,8 +84,12 @@ fn ik(c: &mut Criterion) {
         });
     }
 
-    // Both arms, close enough that their disks are within the clearance activation.
-    let right_start = ArmShape::from_theta_phi([(0.45, std::f64::consts::PI), (0.2, 0.0), (0.1, 0.0)]);
+    // Both arms, mirror images, close enough (about 13 mm beyond the margin) that
+    // disk pairs are within the clearance activation and enter every step.
+    let d = f64::to_radians;
+    let start = ArmShape::from_theta_phi([(d(35.0), d(-118.0)), (d(42.4), d(43.0)), (d(45.6), d(19.0))]);
+    let pose = tool_pose(left, &start);
+    let right_start = ArmShape::from_theta_phi(start.theta_phi().map(|(t, p)| (t, std::f64::consts::PI - p)));
     let right_pose = tool_pose(right, &right_start);
     let obstacle = Obstacle { arm: right, shape: right_start };
     let pair_targets: Vec<(Target, Target)> = jogs(&pose).into_iter().zip(jogs(&right_pose)).collect();
@@ -97,12 +101,13 @@ fn ik(c: &mut Criterion) {
                 let ra = Request { arm: left, motors: motors_left, start, target: *a, mode: Mode::Axis };
                 let rb = Request { arm: right, motors: motors_right, start: right_start, target: *b, mode: Mode::Axis };
                 let t = Instant::now();
-                let [sa, _] = solve_pair(&ra, &rb, &settings);
+                let [sa, sb] = solve_pair(&ra, &rb, &settings);
                 times.push(t.elapsed().as_secs_f64() * 1e6);
-                active += usize::from(sa.convex_steps > 0);
+                active += usize::from(sa.convex_steps + sb.convex_steps > 0);
+                assert!(sa.reached && sb.reached, "{:?} {:?}", sa.limit, sb.limit);
             }
         }
-        println!("(pair: {active} of {} solves needed the convex program)", times.len());
+        println!("(pair: {active} of {} solves took a convex-program step)", times.len());
         percentiles("jog both arms, clearance active, axis mode", times);
     }
     let mut k = 0;

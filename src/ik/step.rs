@@ -186,6 +186,10 @@ impl Program {
             tol_gap_abs: 1e-9,
             tol_gap_rel: 1e-9,
             tol_feas: 1e-9,
+            // Whitened, the problem is already well scaled; and it is too small
+            // for presolve to pay.
+            equilibrate_enable: false,
+            presolve_enable: false,
             ..DefaultSettings::default()
         };
         let mut solver = DefaultSolver::new(&p_csc, &q, &a_csc, &b, &cones, settings)
