@@ -142,3 +142,56 @@ fn malformed_command_line_is_exit_code_two() {
     let o = tendon(&["fk", "--arm"]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn ik_reaches_what_fk_printed_from_a_nearby_shape() {
+    let fk = tendon(&["fk", "--arm", "left", "--angles", "30,10,40,150,35,-20", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&stdout(&fk)).expect("JSON");
+    let p: Vec<f64> = (0..3).map(|k| v["tip"]["position_mm"][k].as_f64().expect("number")).collect();
+    let target = format!("{},{},{}", p[0], p[1], p[2]);
+    let o = tendon(&[
+        "ik",
+        "--arm",
+        "left",
+        "--target",
+        &target,
+        "--mode",
+        "position",
+        "--from",
+        "28,12,38,148,33,-18",
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("JSON");
+    assert_eq!(r["reached"], true);
+    assert_eq!(r["reason"], serde_json::Value::Null);
+    assert!(r["position_error_mm"].as_f64().is_some_and(|e| e <= 1e-6), "{r}");
+    for k in 0..3 {
+        let got = r["tip"]["position_mm"][k].as_f64().expect("number");
+        assert!((got - p[k]).abs() <= 1e-6, "{got} vs {}", p[k]);
+    }
+    assert_eq!(r["mode"], "position");
+    assert_eq!(r["from"][0]["theta_deg"].as_f64().map(|t| (t - 28.0).abs() < 1e-9), Some(true));
+    assert_eq!(r["cables"].as_array().map(Vec::len), Some(9));
+}
+
+#[test]
+fn ik_out_of_reach_prints_the_reason_and_exits_three() {
+    let o = tendon(&["ik", "--arm", "left", "--target", "0,0,700"]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("NOT reached: target out of reach"), "{out}");
+}
+
+#[test]
+fn ik_bad_input_is_one_line_and_exit_code_one() {
+    assert_refused(&tendon(&["ik", "--arm", "left", "--target", "1,2"]), "expected X,Y,Z or X,Y,Z,RX,RY,RZ");
+    assert_refused(&tendon(&["ik", "--arm", "left", "--target", "1,2,x"]), "value 3 (\"x\") is not a finite number");
+    assert_refused(&tendon(&["ik", "--arm", "left", "--target", "1,2,3", "--mode", "fast"]), "unknown mode \"fast\"");
+    assert_refused(&tendon(&["ik", "--arm", "left", "--target", "1,2,3,0,0,0", "--mode", "axis"]), "must not be zero");
+    assert_refused(
+        &tendon(&["ik", "--arm", "left", "--target", "1,2,3", "--from", "95,0,0,0,0,0"]),
+        "--from: theta of section 1",
+    );
+    assert_refused(&tendon(&["ik", "--arm", "torso", "--target", "1,2,3"]), "no arm named \"torso\"");
+}

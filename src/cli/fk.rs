@@ -1,9 +1,9 @@
 //! `tendon fk`: forward kinematics of one arm from six angles in degrees.
 
+use super::ik::shape_in_limits;
 use super::report::FkReport;
-use crate::math::rad;
 use crate::profile::Profile;
-use crate::shape::{ArmShape, SECTION_NAMES, SECTIONS};
+use crate::shape::SECTIONS;
 use anyhow::{Context, bail};
 use clap::Args;
 use std::path::PathBuf;
@@ -30,22 +30,8 @@ pub fn run(args: &FkArgs) -> anyhow::Result<ExitCode> {
     let Some(arm) = profile.arm(&args.arm) else {
         bail!("--arm: no arm named \"{}\"; this profile's arms are {}", args.arm, profile.arm_names().join(", "));
     };
-    let degrees = parse_angles(&args.angles).context("--angles")?;
-    let mut angles = [(0.0, 0.0); SECTIONS];
-    for (i, section) in arm.sections.iter().enumerate() {
-        let (theta, phi) = (degrees[2 * i], degrees[2 * i + 1]);
-        let max = section.theta_max.to_degrees();
-        if !(0.0..=max).contains(&theta) {
-            let hint = if theta < 0.0 { " (to bend the other way, add 180 to its phi)" } else { "" };
-            bail!(
-                "--angles: theta of section {} ({}) is {theta} degrees; it must lie between 0 and {max} degrees{hint}",
-                i + 1,
-                SECTION_NAMES[i]
-            );
-        }
-        angles[i] = (rad(theta), rad(phi));
-    }
-    let report = FkReport::new(&profile, arm, &ArmShape::from_theta_phi(angles))?;
+    let shape = shape_in_limits(arm, &parse_angles(&args.angles).context("--angles")?).context("--angles")?;
+    let report = FkReport::new(&profile, arm, &shape)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -1,10 +1,12 @@
 //! The command line: parse, dispatch, and turn every failure into one clear line.
 //!
 //! Exit codes: 0 success; 1 a refused input (bad profile, angles out of range,
-//! unknown arm, a file that fails `check`); 2 a malformed command line (clap).
+//! unknown arm, a file that fails `check`); 2 a malformed command line (clap);
+//! 3 `ik` stopped short of its target (the best shape and the reason are printed).
 
 mod check;
 mod fk;
+mod ik;
 mod report;
 
 use anyhow::Context;
@@ -29,6 +31,9 @@ pub struct Cli {
 pub enum Command {
     /// Forward kinematics of one arm: tool frame, cable lengths and motor counts.
     Fk(fk::FkArgs),
+    /// Inverse kinematics of one arm: the shape that puts its tool on a target,
+    /// solved incrementally from a start shape. Exit code 3: not reached.
+    Ik(ik::IkArgs),
     /// Validate robot profiles; exits non-zero if any is refused.
     Check(check::CheckArgs),
     /// Print the robot's state at its home shape (the default with no command).
@@ -45,6 +50,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
     match cli.command {
         Some(Command::Fk(args)) => fk::run(&args),
+        Some(Command::Ik(args)) => ik::run(&args),
         Some(Command::Check(args)) => Ok(check::run(&args)),
         Some(Command::State { profile }) => report::print_state(profile.as_deref()),
         None => report::print_state(None),

@@ -6,7 +6,7 @@ use crate::kinematics::forward;
 use crate::math::{Pose, deg};
 use crate::motors::{arm_motors, to_counts};
 use crate::profile::{Arm, Profile};
-use crate::shape::{ArmShape, CABLES_PER_SECTION, SECTION_NAMES};
+use crate::shape::{ArmShape, CABLES_PER_SECTION, SECTION_NAMES, SECTIONS};
 use anyhow::anyhow;
 use serde::Serialize;
 use std::fmt::Write;
@@ -101,16 +101,7 @@ impl FkReport {
         let straight = straight_lengths(arm);
         let changes = lengths - straight;
         let counts = to_counts(&motors, &changes);
-        let shape_rows = (0..arm.sections.len())
-            .map(|i| SectionShape {
-                section: i + 1,
-                name: SECTION_NAMES[i],
-                theta_deg: deg(shape.theta(i)),
-                phi_deg: deg(shape.phi(i)),
-                u_rad: shape.0[2 * i],
-                v_rad: shape.0[2 * i + 1],
-            })
-            .collect();
+        let shape_rows = Self::shape_rows(shape);
         let cables = arm
             .cables
             .iter()
@@ -162,6 +153,20 @@ impl FkReport {
                 sections,
             },
         })
+    }
+
+    /// theta, phi, u and v of each section.
+    pub fn shape_rows(shape: &ArmShape) -> Vec<SectionShape> {
+        (0..SECTIONS)
+            .map(|i| SectionShape {
+                section: i + 1,
+                name: SECTION_NAMES[i],
+                theta_deg: deg(shape.theta(i)),
+                phi_deg: deg(shape.phi(i)),
+                u_rad: shape.0[2 * i],
+                v_rad: shape.0[2 * i + 1],
+            })
+            .collect()
     }
 
     /// The report for a person, in mm and degrees.
