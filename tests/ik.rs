@@ -336,3 +336,31 @@ fn cable_travel_limit_is_respected_and_named() {
     let change = cable_lengths(arm, &solution.shape) - straight_lengths(arm);
     assert!(change[0] >= -2.0 - 1e-9, "{}", change[0]);
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+
+    /// Whatever is asked, the answer is inside every limit and clear of the other arm.
+    #[test]
+    fn any_target_gives_a_feasible_shape(
+        start in shape_strategy(1.2),
+        target in (-300.0f64..300.0, -300.0f64..300.0, 0.0f64..800.0),
+        axis in (-1.0f64..1.0, -1.0f64..1.0, 0.1f64..1.0),
+        mode in prop::sample::select(vec![Mode::Pose, Mode::Axis, Mode::Position]),
+    ) {
+        let profile = profile();
+        let left = profile.arm("left").expect("left");
+        let right = profile.arm("right").expect("right");
+        let obstacle = Obstacle { arm: right, shape: ArmShape::from_theta_phi([(0.5, PI), (0.3, 0.0), (0.2, 1.0)]) };
+        // Only starts that are themselves clear of the obstacle.
+        let clear = disks(left, &start).iter().all(|a| disks(right, &obstacle.shape).iter().all(|b| {
+            (a.centre() - b.centre()).norm() - a.radius - b.radius - profile.clearance_margin >= 0.0
+        }));
+        prop_assume!(clear);
+        let target = Target::with_axis(Vec3::new(target.0, target.1, target.2), Vec3::new(axis.0, axis.1, axis.2)).expect("axis");
+        let solution = solve(&request(&profile, left, start, target, mode), Some(&obstacle), &Settings::new(&profile));
+        assert_feasible(&profile, left, &solution.shape, Some((right, &obstacle.shape)));
+        prop_assert!(solution.reached || solution.limit.is_some());
+        prop_assert!(!solution.reached || solution.position_error <= 1e-6);
+    }
+}

@@ -615,6 +615,7 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
             misled = true;
             alpha *= 0.5;
         }
+        let trust_used = trust;
         trust = if misled {
             (trust * alpha).max(1e-6)
         } else if alpha == 1.0 && step.amax() >= 0.99 * trust {
@@ -634,8 +635,10 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 // Towards a reachable target the error falls fast (quadratically at
                 // the end); against a limit or the workspace boundary the best shape
                 // is approached ever more slowly, and is good enough once three
-                // steps together gain less than a tenth. (An escape starts afresh.)
-                if escaping {
+                // steps together gain less than a tenth. An escape, or a full step
+                // cut short by a trust region that is growing back, starts afresh.
+                let regrowing = !misled && alpha == 1.0 && step.amax() >= 0.99 * trust_used;
+                if escaping || regrowing {
                     history.clear();
                 }
                 history.push(cost(&iterates));
