@@ -635,9 +635,13 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 // Towards a reachable target the error falls fast (quadratically at
                 // the end); against a limit or the workspace boundary the best shape
                 // is approached ever more slowly, and is good enough once three
-                // steps together gain less than a tenth. An escape, or a full step
+                // steps together gain less than a tenth. An escape, or a useful step
                 // cut short by a trust region that is growing back, starts afresh.
-                let regrowing = !misled && alpha == 1.0 && step.amax() >= 0.99 * trust_used;
+                let regrowing = !misled
+                    && alpha == 1.0
+                    && trust_used < settings.trust_region
+                    && step.amax() >= 0.99 * trust_used
+                    && gain > 1e-3 * before;
                 if escaping || regrowing {
                     history.clear();
                 }
