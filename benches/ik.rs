@@ -110,6 +110,28 @@ fn ik(c: &mut Criterion) {
         println!("(pair: {active} of {} solves took a convex-program step)", times.len());
         percentiles("jog both arms, clearance active, axis mode", times);
     }
+    // Both arms pushed 1-2.5 mm towards each other from 0.5 mm beyond the margin:
+    // the clearance binds and every step is a convex program.
+    {
+        let close = ArmShape::from_theta_phi([(d(33.5), d(-118.0)), (d(42.4), d(43.0)), (d(45.6), d(19.0))]);
+        let close_right = ArmShape::from_theta_phi(close.theta_phi().map(|(t, p)| (t, std::f64::consts::PI - p)));
+        let (pl, pr) = (tool_pose(left, &close), tool_pose(right, &close_right));
+        let mut times = Vec::new();
+        let mut blocked = 0;
+        for k in 0..400 {
+            let dx = Vec3::new(1.0 + (k % 4) as f64 * 0.5, 0.0, 0.0);
+            let ta = Target { position: pl.translation.vector + dx, rotation: pl.rotation };
+            let tb = Target { position: pr.translation.vector - dx, rotation: pr.rotation };
+            let ra = Request { arm: left, motors: motors_left, start: close, target: ta, mode: Mode::Axis };
+            let rb = Request { arm: right, motors: motors_right, start: close_right, target: tb, mode: Mode::Axis };
+            let t = Instant::now();
+            let [sa, _] = solve_pair(&ra, &rb, &settings);
+            times.push(t.elapsed().as_secs_f64() * 1e6);
+            blocked += usize::from(!sa.reached);
+        }
+        println!("(binding pair: {blocked} of {} jogs stopped by the clearance)", times.len());
+        percentiles("jog both arms into each other, clearance binding, axis mode", times);
+    }
     let mut k = 0;
     group.bench_function("jog_both_arms_clearance", |b| {
         b.iter_batched(
