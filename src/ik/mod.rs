@@ -563,14 +563,14 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 continue;
             }
         };
-        // No first-order way forward, yet not there: a saddle such as pulling a
-        // straight arm's tip in along its axis. Bend out of it.
-        // The escape may raise the error for a step; the next steps bring it down.
-        // (A zero step from the convex program is a constrained optimum, not a saddle.)
+        // A zero step from the convex program is a constrained optimum: done.
         if constrained && step.amax() < 1e-12 {
             stalled = true;
             continue;
         }
+        // A zero free step short of the target is a saddle, such as pulling a
+        // straight arm's tip in along its axis: bend out of it. The escape may
+        // raise the error for a step; the next steps bring it down.
         let escape = if step.amax() < 1e-12 && escapes < 2 { solver.escape(&shapes, &iterates) } else { None };
         let escaping = escape.is_some();
         escapes += usize::from(escaping);
