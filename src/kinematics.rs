@@ -191,6 +191,59 @@ impl Disk {
     }
 }
 
+/// A point of the arm's body that the clearance between the arms watches: a disk,
+/// or a point on the tool's body, `fraction` of the way from the last disk's
+/// centre to the tool point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BodyPoint {
+    Disk(DiskIndex),
+    Tool { fraction: f64 },
+}
+
+/// A sphere of the arm's body: a disk (as wide as the disk) or a piece of the tool.
+#[derive(Debug, Clone, Copy)]
+pub struct Sphere {
+    pub centre: Point,
+    pub radius: f64,
+    pub point: BodyPoint,
+    /// The section it moves with (0 = base), or SECTIONS for the tool.
+    pub group: usize,
+}
+
+/// Where along the tool its spheres sit: they cover the tool's body from the
+/// last disk to the tool point.
+const TOOL_SPHERES: [f64; 2] = [0.5, 1.0];
+
+/// The arm's body for collision checks: every disk, then the tool's spheres.
+pub fn body(arm: &Arm, shape: &ArmShape) -> Vec<Sphere> {
+    let all = disks(arm, shape);
+    let last = all.last().map_or_else(|| Point::from(arm.t_robot_base.translation.vector), Disk::centre);
+    let tool = Point::from(tool_pose(arm, shape).translation.vector);
+    let mut out: Vec<Sphere> = all
+        .iter()
+        .map(|d| Sphere { centre: d.centre(), radius: d.radius, point: BodyPoint::Disk(d.index), group: d.index.section })
+        .collect();
+    for fraction in TOOL_SPHERES {
+        let centre = last + (tool - last) * fraction;
+        out.push(Sphere { centre, radius: arm.tool_radius, point: BodyPoint::Tool { fraction }, group: SECTIONS });
+    }
+    out
+}
+
+/// d(point)/d(shape) for a point of the body. A tool point moves with the rigid
+/// tip, so its velocity interpolates those of the last disk and the tool point.
+pub fn body_jacobian(arm: &Arm, shape: &ArmShape, point: BodyPoint) -> PointJacobian {
+    match point {
+        BodyPoint::Disk(index) => disk_jacobian(arm, shape, index),
+        BodyPoint::Tool { fraction } => {
+            let last = SECTIONS - 1;
+            let index = DiskIndex { section: last, segment: arm.sections[last].segments };
+            let tool = pose_jacobian(arm, shape).fixed_rows::<3>(0).into_owned();
+            disk_jacobian(arm, shape, index) * (1.0 - fraction) + tool * fraction
+        }
+    }
+}
+
 /// Every disk of the arm, base to tip: the base section's first disk, then each
 /// section's n further disks (the last disk of a section is counted with it).
 pub fn disks(arm: &Arm, shape: &ArmShape) -> Vec<Disk> {

@@ -6,7 +6,7 @@ use proptest::prelude::*;
 use std::f64::consts::PI;
 use tendon::cables::{cable_lengths, straight_lengths};
 use tendon::ik::{Limit, Mode, Obstacle, Request, Settings, Solution, Target, solve, solve_pair};
-use tendon::kinematics::{disks, tool_pose};
+use tendon::kinematics::{body, tool_pose};
 use tendon::math::{Rotation, Vec3};
 use tendon::motors::arm_motors;
 use tendon::profile::{Arm, Profile};
@@ -37,10 +37,10 @@ fn assert_feasible(profile: &Profile, arm: &Arm, shape: &ArmShape, other: Option
     }
     if let Some((other_arm, other_shape)) = other {
         let margin = profile.clearance_margin;
-        for a in disks(arm, shape) {
-            for b in disks(other_arm, other_shape) {
-                let gap = (a.centre() - b.centre()).norm() - a.radius - b.radius - margin;
-                assert!(gap >= -1e-9, "disks {:?} and {:?} are {gap} mm inside the margin", a.index, b.index);
+        for a in body(arm, shape) {
+            for b in body(other_arm, other_shape) {
+                let gap = (a.centre - b.centre).norm() - a.radius - b.radius - margin;
+                assert!(gap >= -1e-9, "{:?} and {:?} are {gap} mm inside the margin", a.point, b.point);
             }
         }
     }
@@ -353,8 +353,8 @@ proptest! {
         let right = profile.arm("right").expect("right");
         let obstacle = Obstacle { arm: right, shape: ArmShape::from_theta_phi([(0.5, PI), (0.3, 0.0), (0.2, 1.0)]) };
         // Only starts that are themselves clear of the obstacle.
-        let clear = disks(left, &start).iter().all(|a| disks(right, &obstacle.shape).iter().all(|b| {
-            (a.centre() - b.centre()).norm() - a.radius - b.radius - profile.clearance_margin >= 0.0
+        let clear = body(left, &start).iter().all(|a| body(right, &obstacle.shape).iter().all(|b| {
+            (a.centre - b.centre).norm() - a.radius - b.radius - profile.clearance_margin >= 0.0
         }));
         prop_assume!(clear);
         let target = Target::with_axis(Vec3::new(target.0, target.1, target.2), Vec3::new(axis.0, axis.1, axis.2)).expect("axis");

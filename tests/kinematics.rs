@@ -7,7 +7,9 @@ use nalgebra::{Unit, Vector2, Vector6};
 use proptest::prelude::*;
 use std::f64::consts::PI;
 use tendon::cables::{cable_jacobian, cable_lengths, section_crossing, straight_lengths};
-use tendon::kinematics::{disk_jacobian, disks, forward, pose_jacobian, section_pose, tool_pose};
+use tendon::kinematics::{
+    BodyPoint, body, body_jacobian, disk_jacobian, disks, forward, pose_jacobian, section_pose, tool_pose,
+};
 use tendon::math::{Pose, Rotation, Vec3};
 use tendon::motors::{arm_motors, from_counts, to_counts};
 use tendon::profile::{Arm, Cable, Profile, Section};
@@ -128,6 +130,27 @@ proptest! {
                 assert_relative_eq!(analytic.column(j).into_owned(), column, epsilon = 1e-6);
             }
         }
+    }
+
+    #[test]
+    fn tool_body_jacobians_match_central_differences(shape in shape_strategy()) {
+        let profile = profile();
+        let arm = left(&profile);
+        let h = 1e-6;
+        let spheres = body(arm, &shape);
+        let tools: Vec<usize> = (0..spheres.len()).filter(|&k| matches!(spheres[k].point, BodyPoint::Tool { .. })).collect();
+        prop_assert_eq!(tools.len(), 2);
+        for k in tools {
+            let analytic = body_jacobian(arm, &shape, spheres[k].point);
+            for j in 0..DOF {
+                let step = Vector6::ith(j, h);
+                let column = (body(arm, &ArmShape(shape.0 + step))[k].centre - body(arm, &ArmShape(shape.0 - step))[k].centre) / (2.0 * h);
+                assert_relative_eq!(analytic.column(j).into_owned(), column, epsilon = 1e-6);
+            }
+        }
+        // The last tool sphere sits on the tool point.
+        let tool = tool_pose(arm, &shape).translation.vector;
+        assert_relative_eq!(spheres[spheres.len() - 1].centre.coords, tool, epsilon = 1e-12);
     }
 
     #[test]

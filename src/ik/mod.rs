@@ -16,7 +16,7 @@ mod step;
 mod task;
 
 use crate::cables::{CableJacobian, CableLengths, cable_jacobian, cable_lengths, straight_lengths};
-use crate::kinematics::{Disk, disk_jacobian, disks};
+use crate::kinematics::{Sphere, body, body_jacobian};
 use crate::math::{Pose, Rotation, Vec3};
 use crate::profile::{Arm, Motor, MotorId, Profile};
 use crate::shape::{ArmShape, CABLES, DOF, SECTION_NAMES, SECTIONS};
@@ -235,7 +235,7 @@ pub fn solve(request: &Request, other: Option<&Obstacle>, settings: &Settings) -
 /// then come too close, they are solved again together.
 pub fn solve_pair(first: &Request, second: &Request, settings: &Settings) -> [Solution; 2] {
     let apart = |a: &ArmShape, b: &ArmShape, beyond: f64| {
-        let (gap, _) = tightest(&disks(first.arm, a), &disks(second.arm, b), settings.clearance_margin, beyond);
+        let (gap, _) = tightest(&body(first.arm, a), &body(second.arm, b), settings.clearance_margin, beyond);
         gap >= beyond
     };
     if apart(&first.start, &second.start, settings.clearance_activation) {
@@ -255,12 +255,12 @@ struct Iterate {
     task: task::Task,
     lengths: CableLengths,
     cables: CableJacobian,
-    disks: Vec<Disk>,
+    body: Vec<Sphere>,
 }
 
 struct Solver<'a> {
     requests: &'a [Request<'a>],
-    obstacle: Option<(Obstacle<'a>, Vec<Disk>)>,
+    obstacle: Option<(Obstacle<'a>, Vec<Sphere>)>,
     settings: &'a Settings,
     straight: Vec<CableLengths>,
     start_lengths: Vec<CableLengths>,
@@ -276,7 +276,7 @@ impl Solver<'_> {
                 task: task::task(r.mode, r.arm, shape, &r.target, self.settings.rotation_scale),
                 lengths: cable_lengths(r.arm, shape),
                 cables: cable_jacobian(r.arm, shape),
-                disks: if self.clearance { disks(r.arm, shape) } else { Vec::new() },
+                body: if self.clearance { body(r.arm, shape) } else { Vec::new() },
             })
             .collect()
     }
@@ -298,11 +298,11 @@ impl Solver<'_> {
             return Vec::new();
         }
         let s = self.settings;
-        let other: (Option<usize>, &[Disk]) = match &self.obstacle {
+        let other: (Option<usize>, &[Sphere]) = match &self.obstacle {
             Some((_, d)) => (None, d),
-            None => (Some(1), &iterates[1].disks),
+            None => (Some(1), &iterates[1].body),
         };
-        closest_pairs((0, &iterates[0].disks), other, s.clearance_margin, s.clearance_activation, 12)
+        closest_pairs((0, &iterates[0].body), other, s.clearance_margin, s.clearance_activation, 12)
     }
 
     fn program(&self, shapes: &[ArmShape], iterates: &[Iterate], delta: f64) -> Program {
@@ -352,10 +352,10 @@ impl Solver<'_> {
         for pair in self.pairs(iterates) {
             // gap + n^T (dc_a - dc_b) >= buffer, so a step cannot cut the corner.
             let buffer = (0.5 * pair.gap).clamp(0.0, 0.01);
-            let ja = disk_jacobian(self.requests[pair.a].arm, &shapes[pair.a], pair.disk_a);
+            let ja = body_jacobian(self.requests[pair.a].arm, &shapes[pair.a], pair.point_a);
             let mut a = -spread(n, pair.a, &(ja.transpose() * pair.normal));
             if let Some(b) = pair.b {
-                let jb = disk_jacobian(self.requests[b].arm, &shapes[b], pair.disk_b);
+                let jb = body_jacobian(self.requests[b].arm, &shapes[b], pair.point_b);
                 a += spread(n, b, &(jb.transpose() * pair.normal));
             }
             rows.push(Row { a, b: (pair.gap - buffer).max(0.0) });
@@ -393,9 +393,9 @@ impl Solver<'_> {
         }
         let other = match &self.obstacle {
             Some((_, d)) => d.as_slice(),
-            None => iterates[1].disks.as_slice(),
+            None => iterates[1].body.as_slice(),
         };
-        Some(tightest(&iterates[0].disks, other, self.settings.clearance_margin, self.settings.clearance_activation))
+        Some(tightest(&iterates[0].body, other, self.settings.clearance_margin, self.settings.clearance_activation))
     }
 
     fn other_name(&self, k: usize) -> String {
@@ -497,7 +497,7 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
     let started = Instant::now();
     let solver = Solver {
         requests,
-        obstacle: obstacle.map(|o| (*o, disks(o.arm, &o.shape))),
+        obstacle: obstacle.map(|o| (*o, body(o.arm, &o.shape))),
         settings,
         straight: requests.iter().map(|r| straight_lengths(r.arm)).collect(),
         start_lengths: requests.iter().map(|r| cable_lengths(r.arm, &r.start)).collect(),

@@ -65,6 +65,9 @@ pub struct Arm {
     pub t_robot_base: Pose,
     /// The tool point in the frame of the tip section's last disk.
     pub t_tip_tool: Pose,
+    /// Radius of the tool's body, from the last disk to the tool point, for the
+    /// clearance between the arms.
+    pub tool_radius: f64,
     /// Base to tip.
     pub sections: [Section; SECTIONS],
     /// The nine cables: the base section's three, then the middle's, then the tip's.

@@ -25,6 +25,7 @@ pub struct RawArm {
     pub tool: Spanned<RawTool>,
     pub base: RawFrame,
     pub tool_frame: RawFrame,
+    pub tool_radius_mm: Spanned<f64>,
     pub home_deg: Option<Spanned<Vec<f64>>>,
     pub sections: Spanned<Vec<Spanned<RawSection>>>,
 }

@@ -188,6 +188,7 @@ fn arm(c: &mut Checker, raw: &Spanned<RawArm>, hole: f64, motors: &[Motor], usag
     };
     let t_robot_base = frame(c, &a.base, &at("base"));
     let t_tip_tool = frame(c, &a.tool_frame, &at("tool_frame"));
+    let tool_radius = c.positive(&a.tool_radius_mm, &at("tool_radius_mm"), "mm");
 
     let raw_sections = a.sections.get_ref();
     if raw_sections.len() != SECTIONS {
@@ -202,7 +203,7 @@ fn arm(c: &mut Checker, raw: &Spanned<RawArm>, hole: f64, motors: &[Motor], usag
         None => ArmShape::straight(),
         Some(h) => home(c, h, &sections, &at("home_deg"))?,
     };
-    Some(Arm { name, tool, t_robot_base, t_tip_tool, sections, cables, home })
+    Some(Arm { name, tool, t_robot_base, t_tip_tool, tool_radius, sections, cables, home })
 }
 
 fn section_field(arm: &str, i: usize, key: &str) -> String {
