@@ -221,7 +221,12 @@ pub fn body(arm: &Arm, shape: &ArmShape) -> Vec<Sphere> {
     let tool = Point::from(tool_pose(arm, shape).translation.vector);
     let mut out: Vec<Sphere> = all
         .iter()
-        .map(|d| Sphere { centre: d.centre(), radius: d.radius, point: BodyPoint::Disk(d.index), group: d.index.section })
+        .map(|d| Sphere {
+            centre: d.centre(),
+            radius: d.radius,
+            point: BodyPoint::Disk(d.index),
+            group: d.index.section,
+        })
         .collect();
     for fraction in TOOL_SPHERES {
         let centre = last + (tool - last) * fraction;

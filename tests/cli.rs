@@ -195,3 +195,24 @@ fn ik_bad_input_is_one_line_and_exit_code_one() {
     );
     assert_refused(&tendon(&["ik", "--arm", "torso", "--target", "1,2,3"]), "no arm named \"torso\"");
 }
+
+#[test]
+fn ik_refuses_absurd_rotations_and_positions() {
+    assert_refused(
+        &tendon(&["ik", "--arm", "left", "--target", "-80,0,560,1e300,0,0", "--mode", "pose"]),
+        "more than 360 degrees",
+    );
+    assert_refused(&tendon(&["ik", "--arm", "left", "--target", "1e300,0,0"]), "more than 10000 mm");
+    // A huge axis is still a direction.
+    let o = tendon(&["ik", "--arm", "left", "--target", "-80,0,570,0,0,1e300", "--mode", "axis", "--json"]);
+    let r: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("JSON");
+    assert_eq!(r["target"]["axis"][2], 1.0, "{r}");
+}
+
+#[test]
+fn ik_keeps_the_grinder_out_of_the_other_arm() {
+    // The right arm stands straight at x = +80: a tool point 5 mm from its axis is inside it.
+    let o = tendon(&["ik", "--arm", "left", "--target", "75,0,400", "--mode", "position"]);
+    assert_eq!(o.status.code(), Some(3), "{}", stdout(&o));
+    assert!(stdout(&o).contains("NOT reached: 5.0 mm from right arm"), "{}", stdout(&o));
+}

@@ -143,17 +143,26 @@ fn planar_mode_keeps_every_section_in_the_plane() {
     let solution = solve(&request(&profile, arm, start, target, Mode::Planar), None, &settings);
     assert_reached(&solution);
     for i in 0..3 {
-        assert_eq!(solution.shape.0[2 * i + 1], start.0[2 * i + 1], "v of section {i} moved");
+        // phi stays at 0 or 180 degrees: v is exactly zero (the start's rounding snapped).
+        assert_eq!(solution.shape.0[2 * i + 1], 0.0, "v of section {i} moved");
     }
     // A target off the plane is refused with that reason.
     let off = Target { position: target.position + Vec3::new(0.0, 3.0, 0.0), rotation: target.rotation };
     let solution = solve(&request(&profile, arm, start, off, Mode::Planar), None, &settings);
     assert!(!solution.reached);
     assert!(
-        matches!(solution.limit, Some(Limit::OutOfPlane { mm }) if (mm - 3.0).abs() < 1e-6),
+        matches!(solution.limit, Some(Limit::OutOfPlane { mm, degrees }) if (mm - 3.0).abs() < 1e-6 && degrees.abs() < 1e-6),
         "{:?}",
         solution.limit
     );
+    // A target turned out of the plane is named by its angle, not as millimetres.
+    let turned = Target {
+        position: target.position,
+        rotation: Rotation::from_axis_angle(&Vec3::x_axis(), 0.2) * target.rotation,
+    };
+    let solution = solve(&request(&profile, arm, start, turned, Mode::Planar), None, &settings);
+    let Some(Limit::OutOfPlane { mm, degrees }) = solution.limit else { panic!("{:?}", solution.limit) };
+    assert!(mm.abs() < 1e-6 && (degrees - 0.2f64.to_degrees()).abs() < 1e-6, "{mm} mm, {degrees} degrees");
     // And a start that is not planar is refused outright.
     let bent = ArmShape::from_theta_phi([(0.5, 0.3), (0.0, 0.0), (0.0, 0.0)]);
     let solution = solve(&request(&profile, arm, bent, target, Mode::Planar), None, &settings);

@@ -17,6 +17,9 @@ use std::process::ExitCode;
 /// Exit code when the solver stopped short of the target (the answer is still printed).
 pub const NOT_REACHED: u8 = 3;
 
+/// A target farther than this from the origin in any axis is a typing mistake.
+const MAX_REACH_MM: f64 = 10_000.0;
+
 #[derive(Debug, Args)]
 pub struct IkArgs {
     /// Which arm (as named in the profile: left, right).
@@ -117,24 +120,34 @@ pub fn run(args: &IkArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn text(r: &IkReport) -> String {
+    let steps = format!("{} iteration{}, {:.0} us", r.iterations, if r.iterations == 1 { "" } else { "s" }, r.time_us);
     let verdict = match &r.reason {
-        None => format!("reached in {} iterations, {:.0} us", r.iterations, r.time_us),
-        Some(reason) => format!(
-            "NOT reached: {reason}; the best feasible shape is below ({} iterations, {:.0} us)",
-            r.iterations, r.time_us
-        ),
+        None => format!("reached ({steps})"),
+        Some(reason) => format!("NOT reached: {reason}; the best feasible shape is below ({steps})"),
     };
     let p = r.target.position_mm;
+    let a = r.target.axis;
+    let v = r.target.rotation_vector_deg;
+    let orientation = match r.mode {
+        "axis" => format!(", tool axis ({:.4}, {:.4}, {:.4})", a[0], a[1], a[2]),
+        "position" => String::new(),
+        _ => format!(", rotation vector ({:.3}, {:.3}, {:.3}) degrees", v[0], v[1], v[2]),
+    };
     format!(
-        "ik ({} mode) to x {:.3} y {:.3} z {:.3} mm: {verdict}\n  tip error {:.3e} mm, {:.3e} degrees\n{}",
+        "ik ({} mode) to x {:.3} y {:.3} z {:.3} mm{orientation}: {verdict}\n  tip error {} mm, {} degrees\n{}",
         r.mode,
         p[0],
         p[1],
         p[2],
-        r.position_error_mm,
-        r.rotation_error_deg,
+        small(r.position_error_mm),
+        small(r.rotation_error_deg),
         r.result.text()
     )
+}
+
+/// A plain decimal, or scientific notation once it would read as zero.
+fn small(x: f64) -> String {
+    if x == 0.0 || x.abs() >= 1e-3 { format!("{x:.4}") } else { format!("{x:.2e}") }
 }
 
 /// Degrees to a shape, refusing bends beyond a section's limit.
@@ -171,12 +184,17 @@ fn parse_target(text: &str, mode: Mode, start: &crate::math::Pose) -> anyhow::Re
         bail!("expected X,Y,Z or X,Y,Z,RX,RY,RZ (3 or 6 comma-separated numbers), got {}", values.len());
     }
     let position = Vec3::new(values[0], values[1], values[2]);
+    if position.amax() > MAX_REACH_MM {
+        bail!("the position is more than {MAX_REACH_MM} mm from the robot's origin in some axis; give it in mm");
+    }
     if values.len() == 3 {
         return Ok(Target { position, rotation: start.rotation });
     }
     let r = Vec3::new(values[3], values[4], values[5]);
     if mode == Mode::Axis {
         Target::with_axis(position, r).ok_or_else(|| anyhow!("the tool axis RX,RY,RZ must not be zero"))
+    } else if !(r.norm() <= 360.0) {
+        bail!("the rotation vector RX,RY,RZ turns more than 360 degrees; give it in degrees, at most 360")
     } else {
         Ok(Target { position, rotation: Rotation::from_scaled_axis(r * rad(1.0)) })
     }

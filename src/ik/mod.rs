@@ -84,11 +84,13 @@ impl Target {
 
     /// A target whose tool axis points along `axis` (any length but zero).
     pub fn with_axis(position: Vec3, axis: Vec3) -> Option<Self> {
-        let norm = axis.norm();
-        if !(norm.is_finite() && norm > 0.0) {
+        // Scaled first, so that a huge axis does not overflow its norm.
+        let largest = axis.amax();
+        if !(largest.is_finite() && largest > 0.0) {
             return None;
         }
-        let rotation = Rotation::rotation_between(&Vec3::z(), &(axis / norm))
+        let axis = axis / largest;
+        let rotation = Rotation::rotation_between(&Vec3::z(), &(axis / axis.norm()))
             .unwrap_or_else(|| Rotation::from_axis_angle(&Vec3::x_axis(), std::f64::consts::PI));
         Some(Target { position, rotation })
     }
@@ -176,9 +178,11 @@ pub enum Limit {
         distance_mm: f64,
         other: String,
     },
-    /// Planar mode: the target lies off the arm's bending plane.
+    /// Planar mode: the target lies off the arm's bending plane, by so much
+    /// position and so much rotation.
     OutOfPlane {
         mm: f64,
+        degrees: f64,
     },
     /// Planar mode from a shape that is not planar.
     StartNotPlanar,
@@ -196,10 +200,15 @@ impl fmt::Display for Limit {
             Limit::Bending { section } => write!(f, "{} section at bending limit", SECTION_NAMES[*section]),
             Limit::CableTravel { cable, motor } => write!(f, "cable {} (motor {motor}) at its travel limit", cable + 1),
             Limit::CableSpeed { cable, motor } => write!(f, "cable {} (motor {motor}) at its speed limit", cable + 1),
+            Limit::Clearance { distance_mm, other } if *distance_mm < 0.0 => {
+                write!(f, "overlaps the {other} arm by {:.1} mm already; move it clear first", -distance_mm)
+            }
             Limit::Clearance { distance_mm, other } => write!(f, "{distance_mm:.1} mm from {other} arm"),
-            Limit::OutOfPlane { mm } => write!(f, "target lies {mm:.2} mm off the arm's bending plane"),
+            Limit::OutOfPlane { mm, degrees } => {
+                write!(f, "target lies {mm:.2} mm and {degrees:.2} degrees off the arm's bending plane")
+            }
             Limit::StartNotPlanar => write!(f, "planar mode needs a planar start (every phi at 0 or 180 degrees)"),
-            Limit::OutOfReach => write!(f, "target out of reach"),
+            Limit::OutOfReach => write!(f, "target out of reach from this shape"),
             Limit::NotConverged { iterations } => write!(f, "not converged in {iterations} iterations"),
         }
     }
@@ -265,6 +274,8 @@ struct Solver<'a> {
     straight: Vec<CableLengths>,
     start_lengths: Vec<CableLengths>,
     clearance: bool,
+    /// The tightest gap at the start shapes (beyond the margin, mm).
+    start_gap: f64,
 }
 
 impl Solver<'_> {
@@ -383,8 +394,10 @@ impl Solver<'_> {
                 }
             }
         }
+        // A start that already overlaps may only move to overlap less.
         let (gap, distance) = self.tightest(iterates)?;
-        (gap < 0.0).then(|| (0, Limit::Clearance { distance_mm: distance, other: self.other_name(0) }))
+        (gap < self.start_gap.min(0.0) - 1e-9)
+            .then(|| (0, Limit::Clearance { distance_mm: distance, other: self.other_name(0) }))
     }
 
     fn tightest(&self, iterates: &[Iterate]) -> Option<(f64, f64)> {
@@ -441,7 +454,8 @@ impl Solver<'_> {
         if r.mode == Mode::Planar && it.task.out_of_plane > self.settings.position_tolerance {
             let in_plane = it.task.error.norm();
             if in_plane <= self.settings.position_tolerance * 10.0 {
-                return Limit::OutOfPlane { mm: it.task.out_of_plane };
+                let (mm, degrees) = (it.task.out_of_plane_position, it.task.out_of_plane_angle.to_degrees());
+                return Limit::OutOfPlane { mm, degrees };
             }
         }
         if let Some((gap, distance)) = self.tightest(iterates)
@@ -495,16 +509,27 @@ fn cost(iterates: &[Iterate]) -> f64 {
 
 fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -> Vec<Solution> {
     let started = Instant::now();
-    let solver = Solver {
+    let mut solver = Solver {
         requests,
         obstacle: obstacle.map(|o| (*o, body(o.arm, &o.shape))),
         settings,
         straight: requests.iter().map(|r| straight_lengths(r.arm)).collect(),
         start_lengths: requests.iter().map(|r| cable_lengths(r.arm, &r.start)).collect(),
         clearance: obstacle.is_some() || requests.len() > 1,
+        start_gap: f64::INFINITY,
     };
-    let mut shapes: Vec<ArmShape> = requests.iter().map(|r| r.start).collect();
+    let mut shapes: Vec<ArmShape> = requests
+        .iter()
+        .map(|r| {
+            let mut q = r.start;
+            if r.mode == Mode::Planar && (0..SECTIONS).all(|i| q.0[2 * i + 1].abs() <= 1e-6) {
+                (0..SECTIONS).for_each(|i| q.0[2 * i + 1] = 0.0);
+            }
+            q
+        })
+        .collect();
     let mut iterates = solver.evaluate(&shapes);
+    solver.start_gap = solver.tightest(&iterates).map_or(f64::INFINITY, |(gap, _)| gap);
     let finish = |shapes: &[ArmShape], iterates: &[Iterate], limits: Vec<Option<Limit>>, n: usize, convex: usize| {
         shapes
             .iter()
@@ -522,7 +547,8 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
             })
             .collect::<Vec<_>>()
     };
-    let planar_start = |r: &Request| (0..SECTIONS).all(|i| r.start.0[2 * i + 1].abs() <= 1e-12);
+    // A measured planar shape carries rounding: within a microradian is planar.
+    let planar_start = |r: &Request| (0..SECTIONS).all(|i| r.start.0[2 * i + 1].abs() <= 1e-6);
     if requests.iter().any(|r| r.mode == Mode::Planar && !planar_start(r)) {
         let limits = requests
             .iter()
@@ -636,13 +662,10 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 // the end); against a limit or the workspace boundary the best shape
                 // is approached ever more slowly, and is good enough once three
                 // steps together gain less than a tenth. An escape, or a useful step
-                // cut short by a trust region that is growing back, starts afresh.
-                let regrowing = !misled
-                    && alpha == 1.0
-                    && trust_used < settings.trust_region
-                    && step.amax() >= 0.99 * trust_used
-                    && gain > 1e-3 * before;
-                if escaping || regrowing {
+                // that the trust region cut short (the arm is still travelling),
+                // starts afresh.
+                let travelling = !misled && alpha == 1.0 && step.amax() >= 0.99 * trust_used && gain > 1e-3 * before;
+                if escaping || travelling {
                     history.clear();
                 }
                 history.push(cost(&iterates));
@@ -671,5 +694,19 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
             })
         })
         .collect();
-    finish(&shapes, &iterates, limits, iterations, convex_steps)
+    let out = finish(&shapes, &iterates, limits, iterations, convex_steps);
+    for (r, s) in requests.iter().zip(&out) {
+        tracing::debug!(
+            arm = %r.arm.name,
+            mode = r.mode.name(),
+            reached = s.reached,
+            limit = ?s.limit,
+            iterations,
+            convex_steps,
+            position_error = s.position_error,
+            elapsed_us = s.elapsed.as_secs_f64() * 1e6,
+            "ik solved"
+        );
+    }
+    out
 }

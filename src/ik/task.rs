@@ -22,8 +22,11 @@ pub(super) struct Task {
     /// The angle the mode constrains, rad: the whole rotation (pose, planar), the
     /// tool axis (axis), nothing (position).
     pub rotation_error: f64,
-    /// Planar mode only: the part of the error no planar shape can remove, mm.
+    /// Planar mode only: the part of the error no planar shape can remove, as the
+    /// weighted sum (mm) and as its position (mm) and rotation (rad) parts.
     pub out_of_plane: f64,
+    pub out_of_plane_position: f64,
+    pub out_of_plane_angle: f64,
 }
 
 /// The rotation that takes `from` onto `to`, as a rotation vector in the robot frame.
@@ -40,6 +43,8 @@ pub(super) fn task(mode: Mode, arm: &Arm, shape: &ArmShape, target: &Target, sca
     let mut jacobian = Rows::zeros();
     let mut error = SVector::<f64, 6>::zeros();
     let mut out_of_plane = 0.0;
+    let mut out_of_plane_position = 0.0;
+    let mut out_of_plane_angle = 0.0;
     let rotation_angle;
     match mode {
         Mode::Position => {
@@ -86,9 +91,19 @@ pub(super) fn task(mode: Mode, arm: &Arm, shape: &ArmShape, target: &Target, sca
             for i in 0..SECTIONS {
                 jacobian.column_mut(2 * i + 1).fill(0.0);
             }
-            out_of_plane = e.y.hypot(scale * w.x.hypot(w.z));
+            out_of_plane_position = e.y.abs();
+            out_of_plane_angle = w.x.hypot(w.z);
+            out_of_plane = out_of_plane_position.hypot(scale * out_of_plane_angle);
             rotation_angle = w.norm();
         }
     }
-    Task { jacobian, error, position_error: position_error.norm(), rotation_error: rotation_angle, out_of_plane }
+    Task {
+        jacobian,
+        error,
+        position_error: position_error.norm(),
+        rotation_error: rotation_angle,
+        out_of_plane,
+        out_of_plane_position,
+        out_of_plane_angle,
+    }
 }
