@@ -193,7 +193,7 @@ fn parse_target(text: &str, mode: Mode, start: &crate::math::Pose) -> anyhow::Re
     let r = Vec3::new(values[3], values[4], values[5]);
     if mode == Mode::Axis {
         Target::with_axis(position, r).ok_or_else(|| anyhow!("the tool axis RX,RY,RZ must not be zero"))
-    } else if !(r.norm() <= 360.0) {
+    } else if r.norm().is_nan() || r.norm() > 360.0 {
         bail!("the rotation vector RX,RY,RZ turns more than 360 degrees; give it in degrees, at most 360")
     } else {
         Ok(Target { position, rotation: Rotation::from_scaled_axis(r * rad(1.0)) })
