@@ -84,10 +84,11 @@ fn ik(c: &mut Criterion) {
         });
     }
 
-    // Both arms, mirror images, close enough (about 13 mm beyond the margin) that
-    // disk pairs are within the clearance activation and enter every step.
+    // Both arms, mirror images, close enough (16 mm beyond the margin, tools
+    // included) that sphere pairs are within the clearance activation and enter
+    // every step.
     let d = f64::to_radians;
-    let start = ArmShape::from_theta_phi([(d(35.0), d(-118.0)), (d(42.4), d(43.0)), (d(45.6), d(19.0))]);
+    let start = ArmShape::from_theta_phi([(d(44.0), d(-118.0)), (d(42.4), d(43.0)), (d(45.6), d(19.0))]);
     let pose = tool_pose(left, &start);
     let right_start = ArmShape::from_theta_phi(start.theta_phi().map(|(t, p)| (t, std::f64::consts::PI - p)));
     let right_pose = tool_pose(right, &right_start);
@@ -110,10 +111,10 @@ fn ik(c: &mut Criterion) {
         println!("(pair: {active} of {} solves took a convex-program step)", times.len());
         percentiles("jog both arms, clearance active, axis mode", times);
     }
-    // Both arms pushed 1-2.5 mm towards each other from 0.5 mm beyond the margin:
-    // the clearance binds and every step is a convex program.
+    // Both arms pushed 1-2.5 mm towards each other from 3 mm beyond the margin:
+    // the clearance binds and the steps are convex programs.
     {
-        let close = ArmShape::from_theta_phi([(d(33.5), d(-118.0)), (d(42.4), d(43.0)), (d(45.6), d(19.0))]);
+        let close = ArmShape::from_theta_phi([(d(42.0), d(-118.0)), (d(42.4), d(43.0)), (d(45.6), d(19.0))]);
         let close_right = ArmShape::from_theta_phi(close.theta_phi().map(|(t, p)| (t, std::f64::consts::PI - p)));
         let (pl, pr) = (tool_pose(left, &close), tool_pose(right, &close_right));
         let mut times = Vec::new();

@@ -72,6 +72,9 @@ impl Program {
         if self.admits(&direct) {
             return Ok((direct, false));
         }
+        if let Some(d) = self.active_set(&self.direct()) {
+            return Ok((d, true));
+        }
         self.convex().map(|d| (d, true))
     }
 
@@ -233,6 +236,14 @@ impl Program {
                 offset += 3;
             }
         }
+        let (d, _) = self.equality_solve(&rows)?;
+        self.admits_loosely(&d).then_some(d)
+    }
+
+    /// min 1/2 d^T H d - g^T d with each row a^T d = b held as an equality: the
+    /// step and the rows' multipliers (from H d + A^T mu = g), by one KKT solve.
+    fn equality_solve(&self, rows: &[(DVector<f64>, f64)]) -> Option<(DVector<f64>, DVector<f64>)> {
+        let n = self.size();
         let m = rows.len();
         let mut kkt = DMatrix::zeros(n + m, n + m);
         let mut rhs = DVector::zeros(n + m);
@@ -246,8 +257,57 @@ impl Program {
             rhs[n + r] = *value;
         }
         let solution = kkt.lu().solve(&rhs)?;
-        let d = solution.rows(0, n).into_owned();
-        self.admits_loosely(&d).then_some(d)
+        Some((solution.rows(0, n).into_owned(), solution.rows(n, m).into_owned()))
+    }
+
+    /// The program's exact answer when only linear rows bind and the bending
+    /// cones do not: guess the binding rows from the free step, solve with them
+    /// as equalities, drop a row whose multiplier is negative, add a row the
+    /// answer crosses, and stop once the KKT conditions hold (then it is the
+    /// convex program's own optimum). `None` when that does not settle, or a cone
+    /// or the trust region is in play: the interior point decides then.
+    fn active_set(&self, free: &DVector<f64>) -> Option<DVector<f64>> {
+        let n = self.size();
+        let cones_hold = |d: &DVector<f64>| {
+            self.blocks.iter().enumerate().all(|(k, block)| {
+                block.cones.iter().enumerate().all(|(i, (uv, max))| {
+                    (uv + Vector2::new(d[DOF * k + 2 * i], d[DOF * k + 2 * i + 1])).norm() <= *max
+                })
+            })
+        };
+        if !cones_hold(free) {
+            return None;
+        }
+        let fixed: Vec<(DVector<f64>, f64)> = self
+            .blocks
+            .iter()
+            .enumerate()
+            .flat_map(|(k, bl)| bl.fixed.iter().map(move |i| DOF * k + i))
+            .map(|i| (DVector::from_fn(n, |j, _| if j == i { 1.0 } else { 0.0 }), 0.0))
+            .collect();
+        let excess = |d: &DVector<f64>, r: &Row| r.a.dot(d) - r.b;
+        let mut active: Vec<usize> = (0..self.rows.len()).filter(|&i| excess(free, &self.rows[i]) > SLACK).collect();
+        for _ in 0..2 * self.rows.len().max(1) {
+            let mut equalities = fixed.clone();
+            equalities.extend(active.iter().map(|&i| (self.rows[i].a.clone(), self.rows[i].b)));
+            let (d, mu) = self.equality_solve(&equalities)?;
+            let multipliers = mu.rows(fixed.len(), active.len());
+            if let Some((worst, value)) = multipliers.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))
+                && *value < -1e-12
+            {
+                active.remove(worst);
+                continue;
+            }
+            let crossed = (0..self.rows.len())
+                .filter(|i| !active.contains(i))
+                .map(|i| (i, excess(&d, &self.rows[i])))
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            match crossed {
+                Some((i, e)) if e > 1e-9 * (1.0 + self.rows[i].b.abs()) => active.push(i),
+                _ => return (cones_hold(&d) && self.admits_loosely(&d)).then_some(d),
+            }
+        }
+        None
     }
 
     /// `admits`, allowing the rounding of a solve and the tangent-plane cone.
@@ -340,6 +400,24 @@ mod tests {
         let expected = &free - &h_inv_a * ((a.dot(&free) - limit) / a.dot(&h_inv_a));
         assert_relative_eq!(a.dot(&step), limit, epsilon = 1e-9 * limit.abs().max(1.0));
         assert_relative_eq!(step, expected, epsilon = 1e-7 * expected.amax().max(1e-3));
+    }
+
+    #[test]
+    fn active_set_and_interior_point_give_the_same_answer() {
+        for seed in [0.3, 0.7, 1.1, 1.9] {
+            let mut program =
+                Program { blocks: vec![block(seed), block(seed + 0.05)], rows: vec![], trust_region: 10.0 };
+            let free = program.direct();
+            // Rows that cut the free step at different depths; some bind, some do not.
+            for (k, depth) in [0.2, 0.6, 1.4, 0.9].into_iter().enumerate() {
+                let a = DVector::from_fn(12, |i, _| ((i * 5 + k * 3) as f64 * seed).cos());
+                let b = depth * a.dot(&free);
+                program.rows.push(Row { a: a * b.signum(), b: b.abs() });
+            }
+            let by_active_set = program.active_set(&free).expect("settles");
+            let by_interior_point = program.convex().expect("solved");
+            assert_relative_eq!(by_active_set, by_interior_point, epsilon = 1e-8 * by_active_set.amax());
+        }
     }
 
     #[test]
