@@ -114,11 +114,14 @@ pub struct Settings {
     pub damping: f64,
     /// mm per rad: the weight of rotation errors against position errors.
     pub rotation_scale: f64,
-    /// Largest change of any shape coordinate in one step, rad.
+    /// Largest change of any shape coordinate in one step, rad (a free step is
+    /// shortened to it, a convex program bounded by it; it shrinks while steps
+    /// mislead and grows back).
     pub trust_region: f64,
-    /// Least gap between disks of the two arms beyond their radii, mm.
+    /// Least gap between the bodies (disks and tools) of the two arms beyond
+    /// their radii, mm.
     pub clearance_margin: f64,
-    /// Disk pairs closer than this to the margin are linearised in a step, mm.
+    /// Sphere pairs closer than this to the margin are linearised in a step, mm.
     pub clearance_activation: f64,
     /// If set, no cable may change by more than its speed limit times this, s.
     pub step_time: Option<f64>,
@@ -173,7 +176,7 @@ pub enum Limit {
         cable: usize,
         motor: MotorId,
     },
-    /// `distance_mm` is the surface distance d - r1 - r2 between the closest disks.
+    /// `distance_mm` is the surface distance d - r1 - r2 between the closest spheres (disks or tool).
     Clearance {
         distance_mm: f64,
         other: String,
@@ -238,7 +241,7 @@ pub fn solve(request: &Request, other: Option<&Obstacle>, settings: &Settings) -
 
 /// Solve both arms together, each keeping clear of the other as both move.
 ///
-/// While the arms are far apart (no disk pair within the clearance activation)
+/// While the arms are far apart (no sphere pair within the clearance activation)
 /// each is solved alone with the other held at its start, which is faster and
 /// lets one arm reach its target while the other is stopped; if the two answers
 /// then come too close, they are solved again together.
@@ -303,7 +306,7 @@ impl Solver<'_> {
         self.settings.step_time.map(|dt| motor.speed_limit * dt)
     }
 
-    /// The closest disk pairs between the solved arms, or with the obstacle.
+    /// The closest sphere pairs between the solved arms, or with the obstacle.
     fn pairs(&self, iterates: &[Iterate]) -> Vec<Pair> {
         if !self.clearance {
             return Vec::new();
