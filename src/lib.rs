@@ -9,6 +9,7 @@ pub mod cables;
 pub mod cli;
 pub mod ik;
 pub mod kinematics;
+pub mod link;
 pub mod math;
 pub mod motors;
 pub mod profile;
