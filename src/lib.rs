@@ -11,6 +11,7 @@ pub mod ik;
 pub mod kinematics;
 pub mod link;
 pub mod math;
+pub mod mock;
 pub mod motors;
 pub mod profile;
 pub mod shape;
