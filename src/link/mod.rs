@@ -6,3 +6,4 @@ pub mod framing;
 pub mod protocol;
 pub mod sequence;
 pub mod stats;
+pub mod transport;

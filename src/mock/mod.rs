@@ -6,6 +6,7 @@
 //! calls `step` at its control rate, so tests run it faster than real time.
 
 pub mod motor;
+pub mod serve;
 
 use crate::link::protocol::{
     Command, Frame, MOTION_ENABLED, MOTORS, Message, MotorState, PackState, Reply, Setpoint, Telemetry, decode, errors,

@@ -1,0 +1,248 @@
+//! The console's end of a link: one `Link` over UDP, a serial line or an
+//! in-process channel to the mock pack. Sends frames with the console's sequence
+//! numbers; receives only valid, newer frames, counting everything it refuses.
+//! Nothing here prints: the console owns the terminal.
+
+use super::framing::{SerialDecoder, encode_serial};
+use super::protocol::{Frame, MAX_FRAME, Message, decode, encode};
+use super::sequence::SequenceFilter;
+use super::stats::LinkStats;
+use std::collections::VecDeque;
+use std::fmt;
+use std::str::FromStr;
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::UdpSocket;
+use tokio::sync::mpsc;
+use tokio_serial::{SerialPortBuilderExt, SerialStream};
+
+/// Where the pack is: `udp://HOST:PORT`, `serial:PATH@BAUD` or `mock`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Address {
+    Udp(String),
+    Serial { path: String, baud: u32 },
+    Mock,
+}
+
+impl FromStr for Address {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s == "mock" {
+            return Ok(Address::Mock);
+        }
+        if let Some(host) = s.strip_prefix("udp://") {
+            if !host.contains(':') {
+                return Err(format!("\"{s}\" has no port; write udp://HOST:PORT, e.g. udp://192.168.1.50:9000"));
+            }
+            return Ok(Address::Udp(host.to_string()));
+        }
+        if let Some(rest) = s.strip_prefix("serial:") {
+            let (path, baud) = rest.rsplit_once('@').ok_or_else(|| {
+                format!("\"{s}\" has no baud rate; write serial:PATH@BAUD, e.g. serial:/dev/ttyUSB0@921600")
+            })?;
+            let baud = baud.parse::<u32>().map_err(|_| format!("baud rate \"{baud}\" is not a whole number"))?;
+            if path.is_empty() || baud == 0 {
+                return Err(format!("\"{s}\" needs a device path and a baud rate above 0"));
+            }
+            return Ok(Address::Serial { path: path.to_string(), baud });
+        }
+        Err(format!("unknown link \"{s}\"; use udp://HOST:PORT, serial:PATH@BAUD or mock"))
+    }
+}
+
+impl fmt::Display for Address {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Address::Udp(host) => write!(f, "udp://{host}"),
+            Address::Serial { path, baud } => write!(f, "serial:{path}@{baud}"),
+            Address::Mock => write!(f, "mock"),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LinkError {
+    #[error("cannot open {address}: {reason}")]
+    Open { address: String, reason: String },
+    #[error("link I/O failed: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("the mock pack has stopped")]
+    Closed,
+}
+
+/// Bytes to and from an in-process pack.
+#[derive(Debug)]
+pub struct Channel {
+    pub tx: mpsc::UnboundedSender<Vec<u8>>,
+    pub rx: mpsc::UnboundedReceiver<Vec<u8>>,
+}
+
+impl Channel {
+    /// Two connected ends.
+    pub fn pair() -> (Channel, Channel) {
+        let (a_tx, b_rx) = mpsc::unbounded_channel();
+        let (b_tx, a_rx) = mpsc::unbounded_channel();
+        (Channel { tx: a_tx, rx: a_rx }, Channel { tx: b_tx, rx: b_rx })
+    }
+}
+
+#[derive(Debug)]
+enum Wire {
+    Udp(UdpSocket),
+    Serial { stream: SerialStream, decoder: SerialDecoder, ready: VecDeque<Result<Frame, super::protocol::FrameError>> },
+    Channel(Channel),
+}
+
+/// The console's end of the link.
+#[derive(Debug)]
+pub struct Link {
+    wire: Wire,
+    sequence: u32,
+    from_pack: SequenceFilter,
+    pub stats: LinkStats,
+    last_received: Option<Instant>,
+    buffer: Vec<u8>,
+}
+
+impl Link {
+    fn new(wire: Wire) -> Self {
+        Link {
+            wire,
+            sequence: 0,
+            from_pack: SequenceFilter::default(),
+            stats: LinkStats::default(),
+            last_received: None,
+            buffer: Vec::with_capacity(2 * MAX_FRAME),
+        }
+    }
+
+    /// Open a UDP or serial link (`Address::Mock` needs a pack: see `Link::channel`).
+    pub async fn open(address: &Address) -> Result<Link, LinkError> {
+        let fail = |reason: String| LinkError::Open { address: address.to_string(), reason };
+        match address {
+            Address::Udp(host) => {
+                let socket = UdpSocket::bind("0.0.0.0:0").await.map_err(|e| fail(e.to_string()))?;
+                socket.connect(host).await.map_err(|e| fail(e.to_string()))?;
+                Ok(Link::new(Wire::Udp(socket)))
+            }
+            Address::Serial { path, baud } => {
+                let stream = tokio_serial::new(path, *baud).open_native_async().map_err(|e| fail(e.to_string()))?;
+                Ok(Link::serial(stream))
+            }
+            Address::Mock => Err(fail("the mock pack is in-process; start it with mock::spawn".into())),
+        }
+    }
+
+    pub fn udp(socket: UdpSocket) -> Link {
+        Link::new(Wire::Udp(socket))
+    }
+
+    pub fn serial(stream: SerialStream) -> Link {
+        Link::new(Wire::Serial { stream, decoder: SerialDecoder::new(), ready: VecDeque::new() })
+    }
+
+    pub fn channel(channel: Channel) -> Link {
+        Link::new(Wire::Channel(channel))
+    }
+
+    /// Send one message with the next sequence number; returns that number.
+    pub async fn send(&mut self, message: Message) -> Result<u32, LinkError> {
+        self.sequence = self.sequence.wrapping_add(1);
+        let frame = Frame { sequence: self.sequence, message };
+        self.buffer.clear();
+        match &mut self.wire {
+            Wire::Udp(socket) => {
+                encode(&frame, &mut self.buffer);
+                socket.send(&self.buffer).await?;
+            }
+            Wire::Serial { stream, .. } => {
+                encode_serial(&frame, &mut self.buffer);
+                stream.write_all(&self.buffer).await?;
+            }
+            Wire::Channel(c) => {
+                encode(&frame, &mut self.buffer);
+                c.tx.send(self.buffer.clone()).map_err(|_| LinkError::Closed)?;
+            }
+        }
+        self.stats.sent += 1;
+        Ok(self.sequence)
+    }
+
+    /// The next valid, newer frame from the pack, or `None` after `timeout`.
+    /// Refused frames are counted in `stats` and skipped.
+    pub async fn recv(&mut self, timeout: Duration) -> Result<Option<Frame>, LinkError> {
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            let next = tokio::time::timeout_at(deadline, self.next_decoded()).await;
+            let decoded = match next {
+                Err(_elapsed) => return Ok(None),
+                Ok(result) => result?,
+            };
+            match decoded {
+                Err(error) => self.stats.count_error(error),
+                Ok(frame) if !self.from_pack.accept(frame.sequence) => self.stats.stale += 1,
+                Ok(frame) => {
+                    self.stats.received += 1;
+                    self.last_received = Some(Instant::now());
+                    return Ok(Some(frame));
+                }
+            }
+        }
+    }
+
+    async fn next_decoded(&mut self) -> Result<Result<Frame, super::protocol::FrameError>, LinkError> {
+        match &mut self.wire {
+            Wire::Udp(socket) => {
+                let mut datagram = [0u8; 2048];
+                let n = socket.recv(&mut datagram).await?;
+                Ok(decode(&datagram[..n]))
+            }
+            Wire::Channel(c) => {
+                let bytes = c.rx.recv().await.ok_or(LinkError::Closed)?;
+                Ok(decode(&bytes))
+            }
+            Wire::Serial { stream, decoder, ready } => loop {
+                if let Some(f) = ready.pop_front() {
+                    return Ok(f);
+                }
+                let mut chunk = [0u8; 1024];
+                let n = stream.read(&mut chunk).await?;
+                if n == 0 {
+                    return Err(LinkError::Closed);
+                }
+                decoder.push(&chunk[..n], |f| ready.push_back(f));
+            },
+        }
+    }
+
+    /// Time since the last valid frame from the pack.
+    pub fn since_last(&self) -> Option<Duration> {
+        self.last_received.map(|t| t.elapsed())
+    }
+
+    /// Forget the pack's sequence (it restarted, or the link came back).
+    pub fn reset_sequence(&mut self) {
+        self.from_pack.reset();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Address;
+
+    #[test]
+    fn addresses_parse_and_bad_ones_say_what_to_write() {
+        assert_eq!("mock".parse(), Ok(Address::Mock));
+        assert_eq!("udp://127.0.0.1:9000".parse(), Ok(Address::Udp("127.0.0.1:9000".into())));
+        assert_eq!(
+            "serial:/dev/ttyUSB0@921600".parse(),
+            Ok(Address::Serial { path: "/dev/ttyUSB0".into(), baud: 921_600 })
+        );
+        assert!("udp://host".parse::<Address>().unwrap_err().contains("udp://HOST:PORT"));
+        assert!("serial:/dev/ttyUSB0".parse::<Address>().unwrap_err().contains("serial:PATH@BAUD"));
+        assert!("serial:/dev/x@fast".parse::<Address>().unwrap_err().contains("not a whole number"));
+        assert!("tcp://x:1".parse::<Address>().unwrap_err().contains("unknown link"));
+    }
+}

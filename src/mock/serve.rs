@@ -1,0 +1,265 @@
+//! The mock pack on a wire: a 1 kHz control loop that steps the simulation,
+//! takes the console's frames, answers commands and streams telemetry, through
+//! optional impairments (loss, delay, corruption) for tests and rehearsals.
+
+use super::Pack;
+use crate::link::framing::{SerialDecoder, encode_serial};
+use crate::link::protocol::{Frame, FrameError, encode};
+use crate::link::transport::Channel;
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::UdpSocket;
+use tokio::time::{Instant, MissedTickBehavior, interval};
+use tokio_serial::SerialStream;
+
+/// What the link does to frames, each way.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Impairments {
+    /// Probability that a frame is lost.
+    pub drop: f64,
+    /// Added latency.
+    pub delay: Duration,
+    /// Probability that one byte of a frame is flipped.
+    pub corrupt: f64,
+    pub seed: u64,
+}
+
+/// Frames held back by the impairments, and what they did.
+#[derive(Debug, Default)]
+struct Lane {
+    queue: VecDeque<(Instant, Vec<u8>)>,
+    dropped: u64,
+    corrupted: u64,
+}
+
+/// What the impairments did, for tests and the log.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct ImpairmentCounts {
+    pub dropped_in: u64,
+    pub corrupted_in: u64,
+    pub dropped_out: u64,
+    pub corrupted_out: u64,
+}
+
+struct Impairer {
+    settings: Impairments,
+    rng: u64,
+    inbound: Lane,
+    outbound: Lane,
+}
+
+impl Impairer {
+    fn chance(&mut self) -> f64 {
+        let mut x = self.rng;
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        self.rng = x;
+        (x >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    fn admit(&mut self, inbound: bool, mut bytes: Vec<u8>, now: Instant) {
+        let (drop, corrupt) = (self.chance() < self.settings.drop, self.chance() < self.settings.corrupt);
+        let at = (self.chance() * bytes.len() as f64) as usize;
+        let due = now + self.settings.delay;
+        let lane = if inbound { &mut self.inbound } else { &mut self.outbound };
+        if drop {
+            lane.dropped += 1;
+            return;
+        }
+        if corrupt && !bytes.is_empty() {
+            lane.corrupted += 1;
+            let i = at.min(bytes.len() - 1);
+            bytes[i] ^= 0x5A;
+        }
+        lane.queue.push_back((due, bytes));
+    }
+
+    fn due(lane: &mut Lane, now: Instant) -> Vec<Vec<u8>> {
+        let mut out = Vec::new();
+        while lane.queue.front().is_some_and(|(due, _)| *due <= now) {
+            if let Some((_, bytes)) = lane.queue.pop_front() {
+                out.push(bytes);
+            }
+        }
+        out
+    }
+}
+
+/// The pack's end of a wire.
+#[derive(Debug)]
+pub enum PackWire {
+    Udp(UdpSocket),
+    Serial(SerialStream),
+    Channel(Channel),
+}
+
+/// The shared view of a running mock pack.
+pub type Shared = Arc<Mutex<Pack>>;
+
+/// Run the pack on `wire` until the wire fails or the task is dropped. The
+/// impairment counts are written to `counts` as they change.
+pub async fn serve(
+    pack: Shared,
+    mut wire: PackWire,
+    impairments: Impairments,
+    counts: Arc<Mutex<ImpairmentCounts>>,
+) -> std::io::Result<()> {
+    let start = Instant::now();
+    let mut tick = interval(Duration::from_millis(1));
+    tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    let mut impairer = Impairer {
+        settings: impairments,
+        rng: impairments.seed | 1,
+        inbound: Lane::default(),
+        outbound: Lane::default(),
+    };
+    let mut peer: Option<SocketAddr> = None;
+    let mut heard = false;
+    let mut serial = SerialDecoder::new();
+    let mut datagram = vec![0u8; 2048];
+    let mut out = Vec::with_capacity(1024);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                let now = Instant::now();
+                let seconds = (now - start).as_secs_f64();
+                let mut replies: Vec<Frame> = Vec::new();
+                {
+                    let mut p = pack.lock().map_err(|_| std::io::Error::other("mock pack state poisoned"))?;
+                    for bytes in Impairer::due(&mut impairer.inbound, now) {
+                        replies.extend(p.receive(&bytes, seconds));
+                    }
+                    p.step(seconds);
+                    if heard {
+                        replies.push(p.telemetry());
+                    }
+                }
+                for frame in replies {
+                    out.clear();
+                    encode(&frame, &mut out);
+                    impairer.admit(false, out.clone(), now);
+                }
+                for bytes in Impairer::due(&mut impairer.outbound, now) {
+                    match &mut wire {
+                        PackWire::Udp(socket) => {
+                            if let Some(peer) = peer {
+                                // A full socket buffer drops the frame, as a network would.
+                                let _ = socket.try_send_to(&bytes, peer);
+                            }
+                        }
+                        PackWire::Serial(stream) => {
+                            out.clear();
+                            if let Ok(frame) = crate::link::protocol::decode(&bytes) {
+                                encode_serial(&frame, &mut out);
+                            } else {
+                                // A corrupted frame goes out corrupted, still delimited.
+                                out.extend_from_slice(&cobs::encode_vec(&bytes));
+                                out.push(0);
+                            }
+                            stream.write_all(&out).await?;
+                        }
+                        PackWire::Channel(c) => {
+                            if c.tx.send(bytes).is_err() {
+                                return Ok(());
+                            }
+                        }
+                    }
+                }
+                if let Ok(mut c) = counts.lock() {
+                    *c = ImpairmentCounts {
+                        dropped_in: impairer.inbound.dropped,
+                        corrupted_in: impairer.inbound.corrupted,
+                        dropped_out: impairer.outbound.dropped,
+                        corrupted_out: impairer.outbound.corrupted,
+                    };
+                }
+            }
+            received = receive(&mut wire, &mut datagram, &mut serial) => {
+                let now = Instant::now();
+                for (from, bytes) in received? {
+                    heard = true;
+                    if from.is_some() {
+                        peer = from;
+                    }
+                    match bytes {
+                        Ok(bytes) => impairer.admit(true, bytes, now),
+                        Err(error) => {
+                            if let Ok(mut p) = pack.lock() {
+                                p.stats.count_error(error);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A frame's bytes, or why the serial framing refused it.
+type Received = Vec<(Option<SocketAddr>, Result<Vec<u8>, FrameError>)>;
+
+/// Whatever arrives next: datagrams with their sender, or frames off the serial line.
+async fn receive(wire: &mut PackWire, datagram: &mut [u8], serial: &mut SerialDecoder) -> std::io::Result<Received> {
+    match wire {
+        PackWire::Udp(socket) => {
+            let (n, from) = socket.recv_from(datagram).await?;
+            Ok(vec![(Some(from), Ok(datagram[..n].to_vec()))])
+        }
+        PackWire::Channel(c) => match c.rx.recv().await {
+            Some(bytes) => Ok(vec![(None, Ok(bytes))]),
+            None => std::future::pending().await,
+        },
+        PackWire::Serial(stream) => {
+            let n = stream.read(datagram).await?;
+            if n == 0 {
+                return Err(std::io::Error::from(std::io::ErrorKind::UnexpectedEof));
+            }
+            let mut frames = Vec::new();
+            serial.push(&datagram[..n], |f| {
+                // Good frames go on as frame bytes, through the same impairments as UDP.
+                frames.push((
+                    None,
+                    f.map(|frame| {
+                        let mut raw = Vec::new();
+                        encode(&frame, &mut raw);
+                        raw
+                    }),
+                ));
+            });
+            Ok(frames)
+        }
+    }
+}
+
+/// A mock pack running on its own task; stopped when dropped.
+#[derive(Debug)]
+pub struct Running {
+    pub pack: Shared,
+    pub counts: Arc<Mutex<ImpairmentCounts>>,
+    task: tokio::task::JoinHandle<std::io::Result<()>>,
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+/// Start `pack` serving `wire` on the current tokio runtime.
+pub fn spawn(pack: Pack, wire: PackWire, impairments: Impairments) -> Running {
+    let pack = Arc::new(Mutex::new(pack));
+    let counts = Arc::new(Mutex::new(ImpairmentCounts::default()));
+    let task = tokio::spawn(serve(pack.clone(), wire, impairments, counts.clone()));
+    Running { pack, counts, task }
+}
+
+/// An in-process mock pack and the console's link to it.
+pub fn in_process(pack: Pack, impairments: Impairments) -> (crate::link::transport::Link, Running) {
+    let (console, pack_end) = Channel::pair();
+    let running = spawn(pack, PackWire::Channel(pack_end), impairments);
+    (crate::link::transport::Link::channel(console), running)
+}

@@ -1,0 +1,182 @@
+//! The link end to end, in real time on loopback: the console's `Link` against
+//! the mock pack over an in-process channel, UDP and a pseudo-terminal pair.
+
+use std::time::Duration;
+use tendon::link::protocol::{Command, Frame, MOTION_ENABLED, MOTORS, Message, PackState, Reply, Setpoint, Telemetry};
+use tendon::link::transport::Link;
+use tendon::mock::serve::{Impairments, PackWire, in_process, spawn};
+use tendon::mock::{Pack, PackConfig};
+use tendon::profile::Profile;
+use tokio::net::UdpSocket;
+use tokio::time::{Instant, MissedTickBehavior, interval};
+
+fn pack() -> Pack {
+    Pack::new(PackConfig::from_profile(&Profile::builtin().expect("valid")))
+}
+
+fn setpoint(positions: [i32; MOTORS]) -> Message {
+    Message::Setpoint(Setpoint { time_us: 0, positions, spindle_rpm: 0, flags: MOTION_ENABLED })
+}
+
+/// Send a command and wait for its acknowledgement (telemetry in between is skipped).
+async fn command(link: &mut Link, command: Command) -> Reply {
+    let sequence = link.send(Message::Command { command, argument: 0 }).await.expect("sent");
+    let deadline = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < deadline {
+        if let Ok(Some(Frame { message: Message::Ack { sequence: s, reply, .. }, .. })) =
+            link.recv(Duration::from_millis(100)).await
+            && s == sequence
+        {
+            return reply;
+        }
+    }
+    panic!("no acknowledgement of {command:?}");
+}
+
+/// The newest telemetry: what is queued is read and the last one kept; if none
+/// is queued, the next one.
+async fn telemetry(link: &mut Link) -> Telemetry {
+    let mut newest = None;
+    while let Ok(Some(frame)) = link.recv(Duration::ZERO).await {
+        if let Message::Telemetry(t) = frame.message {
+            newest = Some(*t);
+        }
+    }
+    while newest.is_none() {
+        match link.recv(Duration::from_secs(2)).await {
+            Ok(Some(Frame { message: Message::Telemetry(t), .. })) => newest = Some(*t),
+            Ok(Some(_)) => {}
+            other => panic!("no telemetry: {other:?}"),
+        }
+    }
+    newest.expect("telemetry")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn in_process_the_pack_moves_as_told() {
+    let (mut link, _pack) = in_process(pack(), Impairments::default());
+    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
+    let mut goal = [0; MOTORS];
+    goal[2] = 1500;
+    let mut tick = interval(Duration::from_millis(1));
+    for _ in 0..600 {
+        tick.tick().await;
+        link.send(setpoint(goal)).await.expect("sent");
+    }
+    let t = telemetry(&mut link).await;
+    assert_eq!(t.state, PackState::Armed);
+    assert!((t.motors[2].position - 1500).abs() <= 3, "at {}", t.motors[2].position);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn udp_ten_thousand_setpoints_at_1_khz_arrive_in_order_with_only_the_injected_loss() {
+    let socket = UdpSocket::bind("127.0.0.1:0").await.expect("bind");
+    let address = socket.local_addr().expect("address");
+    let impairments = Impairments { drop: 0.05, seed: 7, ..Impairments::default() };
+    let running = spawn(pack(), PackWire::Udp(socket), impairments);
+    let mut link = Link::open(&format!("udp://{address}").parse().expect("address")).await.expect("open");
+    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    // Commands may be lost to the injected 5%: retry until acknowledged.
+    let mut armed = false;
+    for _ in 0..20 {
+        let seq = link.send(Message::Command { command: Command::Enable, argument: 0 }).await.expect("sent");
+        let deadline = Instant::now() + Duration::from_millis(100);
+        while Instant::now() < deadline && !armed {
+            if let Ok(Some(Frame { message: Message::Ack { sequence, .. }, .. })) =
+                link.recv(Duration::from_millis(20)).await
+            {
+                armed = sequence == seq;
+            }
+        }
+        if armed {
+            break;
+        }
+    }
+    assert!(armed, "the pack never acknowledged enable");
+    let before = running.pack.lock().expect("pack").stats.received;
+    let dropped_before = running.counts.lock().expect("counts").dropped_in;
+    let mut tick = interval(Duration::from_millis(1));
+    tick.set_missed_tick_behavior(MissedTickBehavior::Burst);
+    let mut positions = [0; MOTORS];
+    let mut highest_applied = 0;
+    let mut last_sent = 0;
+    for k in 0..10_000 {
+        tick.tick().await;
+        positions[0] = k % 500;
+        last_sent = link.send(setpoint(positions)).await.expect("sent");
+        // Drain telemetry as it comes, checking the applied sequence never goes back.
+        while let Ok(Some(frame)) = link.recv(Duration::ZERO).await {
+            if let Message::Telemetry(t) = frame.message {
+                assert!(t.last_setpoint >= highest_applied, "applied {} after {highest_applied}", t.last_setpoint);
+                highest_applied = t.last_setpoint;
+            }
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let p = running.pack.lock().expect("pack");
+    let counts = *running.counts.lock().expect("counts");
+    let taken = p.stats.received - before;
+    let lost = counts.dropped_in - dropped_before;
+    assert_eq!(taken + lost, 10_000, "taken {taken}, injected loss {lost}");
+    assert!((300..=700).contains(&lost), "5% of 10,000 is about 500, got {lost}");
+    assert_eq!(p.stats.stale, 0, "reordered or repeated frames");
+    assert_eq!(p.stats.error_total(), 0);
+    assert!(highest_applied <= last_sent);
+    assert_eq!(p.state, PackState::Armed);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn udp_watchdog_stops_the_pack_within_100_ms_of_silence() {
+    let socket = UdpSocket::bind("127.0.0.1:0").await.expect("bind");
+    let address = socket.local_addr().expect("address");
+    let running = spawn(pack(), PackWire::Udp(socket), Impairments::default());
+    let mut link = Link::open(&format!("udp://{address}").parse().expect("address")).await.expect("open");
+    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
+    let mut goal = [0; MOTORS];
+    goal[0] = 5000;
+    let mut tick = interval(Duration::from_millis(1));
+    for _ in 0..200 {
+        tick.tick().await;
+        link.send(setpoint(goal)).await.expect("sent");
+    }
+    let silent = Instant::now();
+    // Watch the pack itself: the moment it leaves Armed.
+    let stopped_after = loop {
+        tokio::time::sleep(Duration::from_millis(1)).await;
+        if running.pack.lock().expect("pack").state != PackState::Armed {
+            break silent.elapsed();
+        }
+        assert!(silent.elapsed() < Duration::from_secs(1), "the watchdog never fired");
+    };
+    let ms = stopped_after.as_secs_f64() * 1000.0;
+    assert!((80.0..=120.0).contains(&ms), "stopped {ms:.1} ms after the last setpoint");
+    // It ends in fault and does not move again until re-enabled.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let t = telemetry(&mut link).await;
+    assert_eq!(t.state, PackState::Fault);
+    assert_eq!(command(&mut link, Command::Enable).await, Reply::NotInThisState);
+}
+
+#[cfg(unix)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serial_over_a_pseudo_terminal_pair() {
+    let (console_end, pack_end) = tokio_serial::SerialStream::pair().expect("pty pair");
+    let _running = spawn(pack(), PackWire::Serial(pack_end), Impairments::default());
+    let mut link = Link::serial(console_end);
+    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
+    let mut goal = [0; MOTORS];
+    goal[5] = -800;
+    let mut tick = interval(Duration::from_millis(1));
+    for _ in 0..500 {
+        tick.tick().await;
+        link.send(setpoint(goal)).await.expect("sent");
+        while let Ok(Some(_)) = link.recv(Duration::ZERO).await {}
+    }
+    let t = telemetry(&mut link).await;
+    assert_eq!(t.state, PackState::Armed);
+    assert!((t.motors[5].position + 800).abs() <= 3, "at {}", t.motors[5].position);
+    assert_eq!(link.stats.error_total(), 0, "{:?}", link.stats);
+}
