@@ -10,6 +10,10 @@ use tendon::profile::Profile;
 use tokio::net::UdpSocket;
 use tokio::time::{Instant, MissedTickBehavior, interval};
 
+/// These tests measure real time: one at a time, so that they do not share the
+/// machine's two cores with each other.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 fn pack() -> Pack {
     Pack::new(PackConfig::from_profile(&Profile::builtin().expect("valid")))
 }
@@ -54,6 +58,7 @@ async fn telemetry(link: &mut Link) -> Telemetry {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn in_process_the_pack_moves_as_told() {
+    let _serial = SERIAL.lock().await;
     let (mut link, _pack) = in_process(pack(), Impairments::default());
     link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
     assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
@@ -71,6 +76,7 @@ async fn in_process_the_pack_moves_as_told() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn udp_ten_thousand_setpoints_at_1_khz_arrive_in_order_with_only_the_injected_loss() {
+    let _serial = SERIAL.lock().await;
     let socket = UdpSocket::bind("127.0.0.1:0").await.expect("bind");
     let address = socket.local_addr().expect("address");
     let impairments = Impairments { drop: 0.05, seed: 7, ..Impairments::default() };
@@ -128,6 +134,7 @@ async fn udp_ten_thousand_setpoints_at_1_khz_arrive_in_order_with_only_the_injec
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn udp_watchdog_stops_the_pack_within_100_ms_of_silence() {
+    let _serial = SERIAL.lock().await;
     let socket = UdpSocket::bind("127.0.0.1:0").await.expect("bind");
     let address = socket.local_addr().expect("address");
     let running = spawn(pack(), PackWire::Udp(socket), Impairments::default());
@@ -162,6 +169,7 @@ async fn udp_watchdog_stops_the_pack_within_100_ms_of_silence() {
 #[cfg(unix)]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn serial_over_a_pseudo_terminal_pair() {
+    let _serial = SERIAL.lock().await;
     let (console_end, pack_end) = tokio_serial::SerialStream::pair().expect("pty pair");
     let _running = spawn(pack(), PackWire::Serial(pack_end), Impairments::default());
     let mut link = Link::serial(console_end);
