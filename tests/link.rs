@@ -188,3 +188,40 @@ async fn serial_over_a_pseudo_terminal_pair() {
     assert!((t.motors[5].position + 800).abs() <= 3, "at {}", t.motors[5].position);
     assert_eq!(link.stats.error_total(), 0, "{:?}", link.stats);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_mock_pack_runs_as_its_own_process() {
+    use std::io::BufRead;
+    let _serial = SERIAL.lock().await;
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_tendon"))
+        .args(["mock", "--udp", "127.0.0.1:0"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("tendon mock starts");
+    let mut first = String::new();
+    let stdout = child.stdout.take().expect("stdout");
+    // Kept open for the test's length: the pack's further lines have somewhere to go.
+    let mut lines = std::io::BufReader::new(stdout);
+    lines.read_line(&mut first).expect("it says where it listens");
+    let address = first.trim().rsplit(' ').next().expect("an address").to_string();
+    assert!(address.starts_with("udp://127.0.0.1:"), "{first}");
+    let mut link = Link::open(&address.parse().expect("address")).await.expect("open");
+    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    let reply = command(&mut link, Command::Enable).await;
+    let mut goal = [0; MOTORS];
+    goal[1] = 700;
+    let mut tick = interval(Duration::from_millis(1));
+    for _ in 0..300 {
+        tick.tick().await;
+        link.send(setpoint(goal)).await.expect("sent");
+    }
+    let t = telemetry(&mut link).await;
+    let still_running = child.try_wait().expect("status").is_none();
+    let _ = child.kill();
+    let _ = child.wait();
+    drop(lines);
+    assert!(still_running, "the mock pack exited early");
+    assert_eq!(reply, Reply::Accepted);
+    assert_eq!(t.state, PackState::Armed);
+    assert!((t.motors[1].position - 700).abs() <= 3, "at {}", t.motors[1].position);
+}

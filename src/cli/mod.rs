@@ -7,6 +7,7 @@
 mod check;
 mod fk;
 mod ik;
+mod mock;
 mod report;
 
 use anyhow::Context;
@@ -34,6 +35,9 @@ pub enum Command {
     /// Inverse kinematics of one arm: the shape that puts its tool on a target,
     /// solved incrementally from a start shape. Exit code 3: not reached.
     Ik(ik::IkArgs),
+    /// Run the simulated actuation pack on UDP, a serial line or a pseudo-terminal,
+    /// with optional loss, delay, corruption and motor faults. Ctrl-C stops it.
+    Mock(mock::MockArgs),
     /// Validate robot profiles; exits non-zero if any is refused.
     Check(check::CheckArgs),
     /// Print the robot's state at its home shape (the default with no command).
@@ -51,6 +55,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Some(Command::Fk(args)) => fk::run(&args),
         Some(Command::Ik(args)) => ik::run(&args),
+        Some(Command::Mock(args)) => mock::run(&args),
         Some(Command::Check(args)) => Ok(check::run(&args)),
         Some(Command::State { profile }) => report::print_state(profile.as_deref()),
         None => report::print_state(None),
