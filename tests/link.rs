@@ -119,9 +119,12 @@ async fn udp_ten_thousand_setpoints_at_1_khz_arrive_in_order_with_only_the_injec
             }
         }
     }
-    tokio::time::sleep(Duration::from_millis(50)).await;
-    let p = running.pack.lock().expect("pack");
+    // Read what is on its way, then compare at once: the pack goes on sending, so
+    // the two counts may differ by the last millisecond's frames.
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    while let Ok(Some(_)) = link.recv(Duration::ZERO).await {}
     let counts = *running.counts.lock().expect("counts");
+    let p = running.pack.lock().expect("pack");
     let taken = p.stats.received - before;
     let lost = counts.dropped_in - dropped_before;
     assert_eq!(taken + lost, 10_000, "taken {taken}, injected loss {lost}");
@@ -130,6 +133,22 @@ async fn udp_ten_thousand_setpoints_at_1_khz_arrive_in_order_with_only_the_injec
     assert_eq!(p.stats.error_total(), 0);
     assert!(highest_applied <= last_sent);
     assert_eq!(p.state, PackState::Armed);
+    // Each end sees the other's loss in the gaps of its sequence numbers (all but
+    // a loss before the first frame taken or after the last: a few at most).
+    assert!(
+        p.stats.lost.abs_diff(counts.dropped_in) <= 3,
+        "pack saw {} lost, {} dropped",
+        p.stats.lost,
+        counts.dropped_in
+    );
+    assert!(
+        link.stats.lost.abs_diff(counts.dropped_out) <= 3,
+        "console saw {} lost, {} dropped",
+        link.stats.lost,
+        counts.dropped_out
+    );
+    let rtt = link.stats.round_trip_mean.expect("a round-trip time");
+    assert!(rtt > 0.0 && rtt < 0.02, "round trip {rtt} s on loopback");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -104,7 +104,12 @@ pub struct Link {
     pub stats: LinkStats,
     last_received: Option<Instant>,
     buffer: Vec<u8>,
+    /// Send times of the latest setpoints, by sequence, for the round trip.
+    sent_times: Vec<(u32, Instant)>,
 }
+
+/// Setpoints remembered for the round-trip time: a second's worth at 1 kHz.
+const SENT_TIMES: usize = 1024;
 
 impl Link {
     fn new(wire: Wire) -> Self {
@@ -115,6 +120,7 @@ impl Link {
             stats: LinkStats::default(),
             last_received: None,
             buffer: Vec::with_capacity(2 * MAX_FRAME),
+            sent_times: vec![(0, Instant::now()); SENT_TIMES],
         }
     }
 
@@ -167,7 +173,17 @@ impl Link {
             }
         }
         self.stats.sent += 1;
+        if matches!(frame.message, Message::Setpoint(_)) {
+            let slot = self.sequence as usize % SENT_TIMES;
+            self.sent_times[slot] = (self.sequence, Instant::now());
+        }
         Ok(self.sequence)
+    }
+
+    /// When setpoint `seq` was sent, if it is recent enough to be remembered.
+    fn sent_at(&self, seq: u32) -> Option<Instant> {
+        let (s, at) = self.sent_times[seq as usize % SENT_TIMES];
+        (s == seq && seq != 0).then_some(at)
     }
 
     /// The next valid, newer frame from the pack, or `None` after `timeout`.
@@ -182,10 +198,21 @@ impl Link {
             };
             match decoded {
                 Err(error) => self.stats.count_error(error),
-                Ok(frame) if !self.from_pack.accept(frame.sequence) => self.stats.stale += 1,
                 Ok(frame) => {
+                    let last = self.from_pack.last();
+                    if !self.from_pack.accept(frame.sequence) {
+                        self.stats.stale += 1;
+                        continue;
+                    }
+                    self.stats.count_gap(frame.sequence, last);
                     self.stats.received += 1;
-                    self.last_received = Some(Instant::now());
+                    let now = Instant::now();
+                    self.last_received = Some(now);
+                    if let Message::Telemetry(t) = &frame.message
+                        && let Some(sent) = self.sent_at(t.last_setpoint)
+                    {
+                        self.stats.record_round_trip((now - sent).as_secs_f64());
+                    }
                     return Ok(Some(frame));
                 }
             }

@@ -125,10 +125,12 @@ impl Pack {
         if now - self.last_feed > self.watchdog {
             self.from_console.reset();
         }
+        let last = self.from_console.last();
         if !self.from_console.accept(frame.sequence) {
             self.stats.stale += 1;
             return None;
         }
+        self.stats.count_gap(frame.sequence, last);
         self.stats.received += 1;
         match frame.message {
             Message::Setpoint(s) => {
