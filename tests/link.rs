@@ -244,3 +244,35 @@ async fn the_mock_pack_runs_as_its_own_process() {
     assert_eq!(t.state, PackState::Armed);
     assert!((t.motors[1].position - 700).abs() <= 3, "at {}", t.motors[1].position);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn injected_delay_shows_in_the_round_trip() {
+    let _serial = SERIAL.lock().await;
+    let impairments = Impairments { delay: Duration::from_millis(20), ..Impairments::default() };
+    let (mut link, _pack) = in_process(pack(), impairments);
+    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
+    let mut tick = interval(Duration::from_millis(1));
+    for _ in 0..300 {
+        tick.tick().await;
+        link.send(setpoint([0; MOTORS])).await.expect("sent");
+        while let Ok(Some(_)) = link.recv(Duration::ZERO).await {}
+    }
+    // 20 ms each way, plus up to a millisecond's tick at each end.
+    let rtt = link.stats.round_trip_mean.expect("a round-trip time");
+    assert!((0.038..0.050).contains(&rtt), "round trip {rtt} s with 20 ms each way");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn connect_mock_starts_an_in_process_pack() {
+    let _serial = SERIAL.lock().await;
+    let profile = Profile::builtin().expect("valid");
+    let (mut link, running) =
+        tendon::mock::serve::connect(&"mock".parse().expect("address"), &profile).await.expect("connect");
+    assert!(running.is_some());
+    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
+    let refused =
+        tendon::mock::serve::connect(&"serial:/nonexistent/tty@9600".parse().expect("address"), &profile).await;
+    assert!(refused.err().is_some_and(|e| e.to_string().contains("cannot open serial:/nonexistent/tty@9600")));
+}

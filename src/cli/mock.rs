@@ -36,7 +36,8 @@ pub struct MockArgs {
     #[arg(long, default_value_t = 0.0)]
     pub corrupt: f64,
     /// Inject a motor fault: MOTOR:KIND@SECONDS, KIND one of following,
-    /// over-current, over-temperature, encoder, travel; e.g. 5:over-temperature@30.
+    /// over-current, over-temperature, encoder, travel, stuck-encoder; e.g.
+    /// 5:over-temperature@30. Repeat for more.
     #[arg(long, value_name = "MOTOR:KIND@SECONDS")]
     pub fault: Vec<String>,
     /// Robot profile (TOML); default: the built-in profiles/ma2023.toml.
@@ -55,6 +56,9 @@ macro_rules! say {
     }};
 }
 
+/// Not an error bit: the encoder stops counting (and the drive then flags it).
+const STUCK_ENCODER: u16 = 0;
+
 /// A fault to inject: motor index (0-based), error bits, seconds after start.
 fn parse_fault(text: &str) -> anyhow::Result<(usize, u16, f64)> {
     let (what, at) = text.split_once('@').ok_or_else(|| anyhow!("\"{text}\": write MOTOR:KIND@SECONDS"))?;
@@ -69,8 +73,9 @@ fn parse_fault(text: &str) -> anyhow::Result<(usize, u16, f64)> {
         "over-temperature" => errors::OVER_TEMPERATURE,
         "encoder" => errors::ENCODER,
         "travel" => errors::TRAVEL_LIMIT,
+        "stuck-encoder" => STUCK_ENCODER,
         other => bail!(
-            "\"{text}\": unknown fault \"{other}\"; use following, over-current, over-temperature, encoder or travel"
+            "\"{text}\": unknown fault \"{other}\"; use following, over-current, over-temperature, encoder, travel or stuck-encoder"
         ),
     };
     let at: f64 = at.trim().parse().map_err(|_| anyhow!("\"{text}\": time \"{at}\" is not a number of seconds"))?;
@@ -131,7 +136,11 @@ pub fn run(args: &MockArgs) -> anyhow::Result<ExitCode> {
             tokio::spawn(async move {
                 tokio::time::sleep(Duration::from_secs_f64(at)).await;
                 if let Ok(mut p) = pack.lock() {
-                    p.inject(motor, bits);
+                    if bits == STUCK_ENCODER {
+                        p.stick_encoder(motor);
+                    } else {
+                        p.inject(motor, bits);
+                    }
                     tracing::info!(motor = motor + 1, bits, "mock pack: fault injected");
                 }
             });

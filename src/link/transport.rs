@@ -249,6 +249,12 @@ impl Link {
         self.last_received.map(|t| t.elapsed())
     }
 
+    /// Whether the link counts as lost: no valid frame from the pack for
+    /// `timeout` (or none ever, once `timeout` has passed since `opened`).
+    pub fn lost(&self, timeout: Duration, opened: Instant) -> bool {
+        self.last_received.map_or(opened.elapsed() > timeout, |t| t.elapsed() > timeout)
+    }
+
     /// Forget the pack's sequence (it restarted, or the link came back).
     pub fn reset_sequence(&mut self) {
         self.from_pack.reset();

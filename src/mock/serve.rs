@@ -263,3 +263,19 @@ pub fn in_process(pack: Pack, impairments: Impairments) -> (crate::link::transpo
     let running = spawn(pack, PackWire::Channel(pack_end), impairments);
     (crate::link::transport::Link::channel(console), running)
 }
+
+/// Open the console's link at `address`; for `mock`, start an in-process pack
+/// simulating `profile` (kept running as long as the returned handle lives).
+pub async fn connect(
+    address: &crate::link::transport::Address,
+    profile: &crate::profile::Profile,
+) -> Result<(crate::link::transport::Link, Option<Running>), crate::link::transport::LinkError> {
+    match address {
+        crate::link::transport::Address::Mock => {
+            let (link, running) =
+                in_process(Pack::new(super::PackConfig::from_profile(profile)), Impairments::default());
+            Ok((link, Some(running)))
+        }
+        other => Ok((crate::link::transport::Link::open(other).await?, None)),
+    }
+}
