@@ -37,7 +37,7 @@ fn main() {
     let (console_cpu, pack_cpu, received) = runtime.block_on(async {
         let mut link = Link::open(&address.parse().expect("address")).await.expect("open");
         link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
-        link.send(Message::Command { command: Command::Enable, argument: 0 }).await.expect("sent");
+        link.send(Message::command(Command::Enable, 0)).await.expect("sent");
         let mut tick = tokio::time::interval(Duration::from_millis(1));
         let start = Instant::now();
         let (c0, p0) = (cpu_seconds("self").expect("cpu"), cpu_seconds(&pid).expect("cpu"));

@@ -36,7 +36,7 @@ fn message() -> impl Strategy<Value = Message> {
         ]),
         any::<u16>(),
     )
-        .prop_map(|(command, argument)| Message::Command { command, argument });
+        .prop_map(|(command, argument)| Message::command(command, argument));
     let heartbeat = any::<u64>().prop_map(|time_us| Message::Heartbeat { time_us });
     let report = (any::<i32>(), any::<i32>(), any::<i16>(), any::<i16>(), motor_state(), 0..=errors::ALL).prop_map(
         |(position, velocity, current_ma, temperature_decidegrees, state, errors)| MotorReport {
@@ -174,9 +174,13 @@ fn every_refusal_has_its_own_reason() {
     assert_eq!(decode(&recrc(raw.clone(), |r| r[2] = 0x7F)), Err(FrameError::UnknownType));
     // A heartbeat's length with a command's type.
     assert_eq!(decode(&recrc(raw.clone(), |r| r[2] = 0x02)), Err(FrameError::BadPayloadLength));
-    // A command code the protocol does not define, with a valid CRC.
-    let command = bytes(&Frame { sequence: 1, message: Message::Command { command: Command::Enable, argument: 0 } });
-    assert_eq!(decode(&recrc(command, |r| r[10] = 99)), Err(FrameError::BadValue));
+    // A command code the protocol does not define decodes: the pack refuses it
+    // with an acknowledgement (result 1), which it could not do for a dropped frame.
+    let command = bytes(&Frame { sequence: 1, message: Message::command(Command::Enable, 0) });
+    assert_eq!(
+        decode(&recrc(command, |r| r[10] = 99)).map(|f| f.message),
+        Ok(Message::Command { code: 99, argument: 0 })
+    );
     // A motor state the protocol does not define.
     let telemetry = Frame {
         sequence: 1,
@@ -194,7 +198,7 @@ fn every_refusal_has_its_own_reason() {
 #[test]
 fn serial_frames_split_across_reads_and_two_in_one_read() {
     let a = Frame { sequence: 1, message: Message::Heartbeat { time_us: 1 } };
-    let b = Frame { sequence: 2, message: Message::Command { command: Command::QuickStop, argument: 0 } };
+    let b = Frame { sequence: 2, message: Message::command(Command::QuickStop, 0) };
     let mut stream = Vec::new();
     encode_serial(&a, &mut stream);
     encode_serial(&b, &mut stream);

@@ -24,7 +24,7 @@ fn setpoint(positions: [i32; MOTORS]) -> Message {
 
 /// Send a command and wait for its acknowledgement (telemetry in between is skipped).
 async fn command(link: &mut Link, command: Command) -> Reply {
-    let sequence = link.send(Message::Command { command, argument: 0 }).await.expect("sent");
+    let sequence = link.send(Message::command(command, 0)).await.expect("sent");
     let deadline = Instant::now() + Duration::from_secs(2);
     while Instant::now() < deadline {
         if let Ok(Some(Frame { message: Message::Ack { sequence: s, reply, .. }, .. })) =
@@ -86,7 +86,7 @@ async fn udp_ten_thousand_setpoints_at_1_khz_arrive_in_order_with_only_the_injec
     // Commands may be lost to the injected 5%: retry until acknowledged.
     let mut armed = false;
     for _ in 0..20 {
-        let seq = link.send(Message::Command { command: Command::Enable, argument: 0 }).await.expect("sent");
+        let seq = link.send(Message::command(Command::Enable, 0)).await.expect("sent");
         let deadline = Instant::now() + Duration::from_millis(100);
         while Instant::now() < deadline && !armed {
             if let Ok(Some(Frame { message: Message::Ack { sequence, .. }, .. })) =

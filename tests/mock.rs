@@ -20,7 +20,7 @@ impl Console {
     }
 
     fn command(&mut self, pack: &mut Pack, command: Command, argument: u16, now: f64) -> Reply {
-        let frame = self.frame(Message::Command { command, argument });
+        let frame = self.frame(Message::command(command, argument));
         match pack.handle(frame, now).map(|f| f.message) {
             Some(Message::Ack { reply, .. }) => reply,
             other => panic!("no acknowledgement: {other:?}"),
@@ -239,4 +239,72 @@ fn stale_and_broken_frames_are_counted_and_ignored() {
     let frame = decoded.pop().expect("one frame").expect("valid");
     assert!(pack.handle(frame, 0.003).is_none());
     assert_eq!(pack.state, PackState::Armed);
+}
+
+#[test]
+fn an_unknown_command_is_refused_with_an_acknowledgement() {
+    let mut pack = pack();
+    let frame = Frame { sequence: 1, message: Message::Command { code: 99, argument: 0 } };
+    let reply = pack.handle(frame, 0.0).map(|f| f.message);
+    assert_eq!(reply, Some(Message::Ack { sequence: 1, command: 99, reply: Reply::UnknownCommand }));
+}
+
+#[test]
+fn only_setpoints_and_heartbeats_feed_the_watchdog() {
+    let mut pack = pack();
+    let mut c = Console { sequence: 0 };
+    c.command(&mut pack, Command::Enable, 0, 0.0);
+    let mut t = 0.0;
+    // Commands alone, every 20 ms, do not keep the pack armed.
+    while t < 0.3 {
+        t += 0.02;
+        c.command(&mut pack, Command::SetWatchdog, 100, t);
+        pack.step(t);
+    }
+    assert_ne!(pack.state, PackState::Armed);
+    assert!(pack.axes.iter().all(|a| a.errors & errors::WATCHDOG != 0));
+}
+
+#[test]
+fn a_setpoint_without_the_motion_bit_brakes_to_a_hold() {
+    let mut pack = pack();
+    let mut c = Console { sequence: 0 };
+    c.command(&mut pack, Command::Enable, 0, 0.0);
+    let mut goal = [0; MOTORS];
+    goal[0] = pack.axes[0].model.travel[1];
+    let t = drive(&mut pack, &mut c, goal, 0.0, 0.3);
+    let moving = telemetry(&mut pack).motors[0];
+    assert!(moving.velocity > 1000, "not moving: {}", moving.velocity);
+    // "Hold where you are": brake at the acceleration limit and stay.
+    let hold = Setpoint { time_us: 0, positions: goal, spindle_rpm: 0, flags: 0 };
+    let mut t = t;
+    for _ in 0..500 {
+        t += 0.001;
+        let frame = c.frame(Message::Setpoint(hold));
+        pack.handle(frame, t);
+        pack.step(t);
+    }
+    let held = telemetry(&mut pack).motors[0];
+    let v = f64::from(moving.velocity);
+    let braking = v * v / (2.0 * pack.axes[0].model.max_accel);
+    assert!(
+        f64::from(held.position - moving.position) <= braking + 50.0,
+        "ran on from {} at {} to {} (braking {braking})",
+        moving.position,
+        moving.velocity,
+        held.position
+    );
+    assert!(held.position < goal[0] - 1000);
+    assert!(held.velocity.abs() <= 2);
+    assert_eq!(pack.state, PackState::Armed);
+}
+
+#[test]
+fn the_packs_own_messages_sent_back_do_not_move_its_sequence() {
+    let mut pack = pack();
+    let fake = Frame { sequence: 1_000_000, message: Message::Ack { sequence: 0, command: 1, reply: Reply::Accepted } };
+    assert!(pack.handle(fake, 0.0).is_none());
+    let mut c = Console { sequence: 4 };
+    assert_eq!(c.command(&mut pack, Command::Enable, 0, 0.001), Reply::Accepted);
+    assert_eq!(pack.stats.errors.get("UnknownType"), Some(&1));
 }

@@ -139,13 +139,28 @@ pub struct Telemetry {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Message {
     Setpoint(Setpoint),
-    Command { command: Command, argument: u16 },
-    Heartbeat { time_us: u64 },
+    /// A command by its code: a code the protocol does not define still decodes,
+    /// so that the pack can refuse it with an acknowledgement.
+    Command {
+        code: u8,
+        argument: u16,
+    },
+    Heartbeat {
+        time_us: u64,
+    },
     Telemetry(Box<Telemetry>),
-    Ack { sequence: u32, command: u8, reply: Reply },
+    Ack {
+        sequence: u32,
+        command: u8,
+        reply: Reply,
+    },
 }
 
 impl Message {
+    pub fn command(command: Command, argument: u16) -> Message {
+        Message::Command { code: command as u8, argument }
+    }
+
     pub fn kind(&self) -> u8 {
         match self {
             Message::Setpoint(_) => 0x01,
@@ -191,8 +206,8 @@ pub fn encode(frame: &Frame, out: &mut Vec<u8>) {
             out.extend_from_slice(&s.spindle_rpm.to_le_bytes());
             out.extend_from_slice(&s.flags.to_le_bytes());
         }
-        Message::Command { command, argument } => {
-            out.extend_from_slice(&[*command as u8, 0]);
+        Message::Command { code, argument } => {
+            out.extend_from_slice(&[*code, 0]);
             out.extend_from_slice(&argument.to_le_bytes());
         }
         Message::Heartbeat { time_us } => out.extend_from_slice(&time_us.to_le_bytes()),
@@ -290,7 +305,7 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
             let code = r.u8();
             let _reserved = r.u8();
             let argument = r.u16();
-            Message::Command { command: command(code).ok_or(FrameError::BadValue)?, argument }
+            Message::Command { code, argument }
         }
         0x03 => Message::Heartbeat { time_us: r.u64() },
         0x10 => {

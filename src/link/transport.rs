@@ -198,6 +198,12 @@ impl Link {
             };
             match decoded {
                 Err(error) => self.stats.count_error(error),
+                // The console's own kinds of message are not for it: dropped before
+                // they can move the sequence on.
+                Ok(Frame {
+                    message: Message::Setpoint(_) | Message::Command { .. } | Message::Heartbeat { .. },
+                    ..
+                }) => self.stats.count_error(super::protocol::FrameError::UnknownType),
                 Ok(frame) => {
                     let last = self.from_pack.last();
                     if !self.from_pack.accept(frame.sequence) {

@@ -9,7 +9,8 @@ pub mod motor;
 pub mod serve;
 
 use crate::link::protocol::{
-    Command, Frame, MOTION_ENABLED, MOTORS, Message, MotorState, PackState, Reply, Setpoint, Telemetry, decode, errors,
+    Command, Frame, MOTION_ENABLED, MOTORS, Message, MotorState, PackState, Reply, Setpoint, Telemetry, command,
+    decode, errors,
 };
 use crate::link::sequence::SequenceFilter;
 use crate::link::stats::LinkStats;
@@ -81,7 +82,9 @@ pub struct Pack {
     spindle_rpm: f64,
     spindle_target: f64,
     watchdog: f64,
+    /// The last setpoint or heartbeat (the watchdog), and the last frame taken.
     last_feed: f64,
+    last_heard: f64,
     last_setpoint: u32,
     from_console: SequenceFilter,
     sent: u32,
@@ -100,6 +103,7 @@ impl Pack {
             spindle_target: 0.0,
             watchdog: DEFAULT_WATCHDOG,
             last_feed: 0.0,
+            last_heard: 0.0,
             last_setpoint: 0,
             from_console: SequenceFilter::default(),
             sent: 0,
@@ -121,8 +125,14 @@ impl Pack {
 
     /// A decoded frame from the console; the acknowledgement of a command.
     pub fn handle(&mut self, frame: Frame, now: f64) -> Option<Frame> {
+        // A pack's own messages coming back are not for it: dropped before they
+        // can move the sequence on.
+        if matches!(frame.message, Message::Telemetry(_) | Message::Ack { .. }) {
+            self.stats.count_error(crate::link::protocol::FrameError::UnknownType);
+            return None;
+        }
         // After a silence longer than the watchdog, the console may have restarted.
-        if now - self.last_feed > self.watchdog {
+        if now - self.last_heard > self.watchdog {
             self.from_console.reset();
         }
         let last = self.from_console.last();
@@ -132,6 +142,7 @@ impl Pack {
         }
         self.stats.count_gap(frame.sequence, last);
         self.stats.received += 1;
+        self.last_heard = now;
         match frame.message {
             Message::Setpoint(s) => {
                 self.last_feed = now;
@@ -142,28 +153,36 @@ impl Pack {
                 self.last_feed = now;
                 None
             }
-            Message::Command { command, argument } => {
-                self.last_feed = now;
-                let reply = self.command(command, argument);
-                Some(self.frame(Message::Ack { sequence: frame.sequence, command: command as u8, reply }))
+            Message::Command { code, argument } => {
+                let reply = match command(code) {
+                    Some(c) => self.command(c, argument, now),
+                    None => Reply::UnknownCommand,
+                };
+                Some(self.frame(Message::Ack { sequence: frame.sequence, command: code, reply }))
             }
-            // A pack's own messages coming back are not for it.
             Message::Telemetry(_) | Message::Ack { .. } => None,
         }
     }
 
     fn apply(&mut self, s: &Setpoint, sequence: u32) {
-        if self.state != PackState::Armed || s.flags & MOTION_ENABLED == 0 {
+        if self.state != PackState::Armed {
             return;
         }
-        for (axis, &target) in self.axes.iter_mut().zip(&s.positions) {
-            axis.set_target(target);
+        if s.flags & MOTION_ENABLED == 0 {
+            // Hold where you are.
+            for axis in &mut self.axes {
+                axis.hold();
+            }
+        } else {
+            for (axis, &target) in self.axes.iter_mut().zip(&s.positions) {
+                axis.set_target(target);
+            }
         }
         self.spindle_target = f64::from(s.spindle_rpm).min(self.config.spindle_max_rpm);
         self.last_setpoint = sequence;
     }
 
-    fn command(&mut self, command: Command, argument: u16) -> Reply {
+    fn command(&mut self, command: Command, argument: u16, now: f64) -> Reply {
         match command {
             Command::Enable => match self.state {
                 PackState::Idle => {
@@ -172,6 +191,8 @@ impl Pack {
                         a.enable();
                     });
                     self.state = PackState::Armed;
+                    // Arming starts the watchdog's clock.
+                    self.last_feed = now;
                     Reply::Accepted
                 }
                 PackState::Armed => Reply::Accepted,

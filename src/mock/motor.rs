@@ -31,6 +31,8 @@ pub struct Axis {
     pub state: MotorState,
     pub errors: u16,
     pub target: i32,
+    /// Holding (a setpoint without the motion bit): the rest point is latched.
+    holding: bool,
     /// The trajectory the loop follows (counts, counts/s).
     reference: f64,
     reference_speed: f64,
@@ -57,6 +59,7 @@ impl Axis {
             state: MotorState::Disabled,
             errors: 0,
             target: 0,
+            holding: false,
             reference: 0.0,
             reference_speed: 0.0,
             actual: 0.0,
@@ -77,6 +80,7 @@ impl Axis {
 
     /// Take a new target; one outside travel is refused and flagged.
     pub fn set_target(&mut self, target: i32) {
+        self.holding = false;
         if (self.model.travel[0]..=self.model.travel[1]).contains(&target) {
             self.target = target;
             self.errors &= !errors::SETPOINT_OUT_OF_RANGE;
@@ -88,9 +92,22 @@ impl Axis {
     /// Enable: hold where it is.
     pub fn enable(&mut self) {
         self.state = MotorState::Enabled;
+        self.holding = false;
         self.target = self.position();
         self.reference = self.actual;
         self.reference_speed = 0.0;
+    }
+
+    /// Hold: the target becomes where the axis can come to rest, braking at
+    /// its acceleration limit if it is moving.
+    pub fn hold(&mut self) {
+        // Latched: each further hold would move the rest point on by a tick.
+        if self.state == MotorState::Enabled && !self.holding {
+            self.holding = true;
+            let v = self.reference_speed;
+            let stop = self.reference + v * v.abs() / (2.0 * self.model.max_accel.max(f64::MIN_POSITIVE));
+            self.target = (stop - self.offset).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
+        }
     }
 
     pub fn disable(&mut self) {

@@ -30,7 +30,7 @@ pub struct Impairments {
 /// Frames held back by the impairments, and what they did.
 #[derive(Debug, Default)]
 struct Lane {
-    queue: VecDeque<(Instant, Vec<u8>)>,
+    queue: VecDeque<(Instant, Option<SocketAddr>, Vec<u8>)>,
     dropped: u64,
     corrupted: u64,
 }
@@ -61,7 +61,7 @@ impl Impairer {
         (x >> 11) as f64 / (1u64 << 53) as f64
     }
 
-    fn admit(&mut self, inbound: bool, mut bytes: Vec<u8>, now: Instant) {
+    fn admit(&mut self, inbound: bool, from: Option<SocketAddr>, mut bytes: Vec<u8>, now: Instant) {
         let (drop, corrupt) = (self.chance() < self.settings.drop, self.chance() < self.settings.corrupt);
         let at = (self.chance() * bytes.len() as f64) as usize;
         let due = now + self.settings.delay;
@@ -75,14 +75,14 @@ impl Impairer {
             let i = at.min(bytes.len() - 1);
             bytes[i] ^= 0x5A;
         }
-        lane.queue.push_back((due, bytes));
+        lane.queue.push_back((due, from, bytes));
     }
 
-    fn due(lane: &mut Lane, now: Instant) -> Vec<Vec<u8>> {
+    fn due(lane: &mut Lane, now: Instant) -> Vec<(Option<SocketAddr>, Vec<u8>)> {
         let mut out = Vec::new();
-        while lane.queue.front().is_some_and(|(due, _)| *due <= now) {
-            if let Some((_, bytes)) = lane.queue.pop_front() {
-                out.push(bytes);
+        while lane.queue.front().is_some_and(|(due, _, _)| *due <= now) {
+            if let Some((_, from, bytes)) = lane.queue.pop_front() {
+                out.push((from, bytes));
             }
         }
         out
@@ -130,7 +130,14 @@ pub async fn serve(
                 let mut replies: Vec<Frame> = Vec::new();
                 {
                     let mut p = pack.lock().map_err(|_| std::io::Error::other("mock pack state poisoned"))?;
-                    for bytes in Impairer::due(&mut impairer.inbound, now) {
+                    for (from, bytes) in Impairer::due(&mut impairer.inbound, now) {
+                        // Only a valid frame tells the pack where its console is.
+                        if crate::link::protocol::decode(&bytes).is_ok() {
+                            heard = true;
+                            if from.is_some() {
+                                peer = from;
+                            }
+                        }
                         replies.extend(p.receive(&bytes, seconds));
                     }
                     p.step(seconds);
@@ -141,9 +148,9 @@ pub async fn serve(
                 for frame in replies {
                     out.clear();
                     encode(&frame, &mut out);
-                    impairer.admit(false, out.clone(), now);
+                    impairer.admit(false, None, out.clone(), now);
                 }
-                for bytes in Impairer::due(&mut impairer.outbound, now) {
+                for (_, bytes) in Impairer::due(&mut impairer.outbound, now) {
                     match &mut wire {
                         PackWire::Udp(socket) => {
                             if let Some(peer) = peer {
@@ -181,12 +188,8 @@ pub async fn serve(
             received = receive(&mut wire, &mut datagram, &mut serial) => {
                 let now = Instant::now();
                 for (from, bytes) in received? {
-                    heard = true;
-                    if from.is_some() {
-                        peer = from;
-                    }
                     match bytes {
-                        Ok(bytes) => impairer.admit(true, bytes, now),
+                        Ok(bytes) => impairer.admit(true, from, bytes, now),
                         Err(error) => {
                             if let Ok(mut p) = pack.lock() {
                                 p.stats.count_error(error);
