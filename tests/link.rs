@@ -276,3 +276,50 @@ async fn connect_mock_starts_an_in_process_pack() {
         tendon::mock::serve::connect(&"serial:/nonexistent/tty@9600".parse().expect("address"), &profile).await;
     assert!(refused.err().is_some_and(|e| e.to_string().contains("cannot open serial:/nonexistent/tty@9600")));
 }
+
+#[cfg(unix)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serial_frames_split_across_reads_and_two_in_one_read_over_a_pty() {
+    use tendon::link::framing::encode_serial;
+    use tendon::link::protocol::MotorReport;
+    use tokio::io::AsyncWriteExt;
+    let _serial = SERIAL.lock().await;
+    let (console_end, mut pack_end) = tokio_serial::SerialStream::pair().expect("pty pair");
+    let mut link = Link::serial(console_end);
+    let telemetry = |sequence: u32, position: i32| {
+        let mut motors = [MotorReport::default(); MOTORS];
+        motors[0].position = position;
+        Frame {
+            sequence,
+            message: Message::Telemetry(Box::new(Telemetry {
+                time_us: 0,
+                last_setpoint: 0,
+                state: PackState::Idle,
+                spindle_rpm: 0,
+                motors,
+            })),
+        }
+    };
+    let mut first = Vec::new();
+    encode_serial(&telemetry(1, 11), &mut first);
+    let mut two = Vec::new();
+    encode_serial(&telemetry(2, 22), &mut two);
+    encode_serial(&telemetry(3, 33), &mut two);
+    // Half a frame, a pause long enough for the reader to take it, the rest; then two at once.
+    let (head, tail) = first.split_at(first.len() / 2);
+    pack_end.write_all(head).await.expect("write");
+    pack_end.flush().await.expect("flush");
+    tokio::time::sleep(Duration::from_millis(30)).await;
+    pack_end.write_all(tail).await.expect("write");
+    pack_end.write_all(&two).await.expect("write");
+    pack_end.flush().await.expect("flush");
+    let mut positions = Vec::new();
+    while positions.len() < 3 {
+        match link.recv(Duration::from_secs(2)).await.expect("link") {
+            Some(Frame { message: Message::Telemetry(t), .. }) => positions.push(t.motors[0].position),
+            other => panic!("expected telemetry, got {other:?}"),
+        }
+    }
+    assert_eq!(positions, [11, 22, 33]);
+    assert_eq!(link.stats.error_total(), 0);
+}
