@@ -17,6 +17,27 @@ use crate::link::stats::LinkStats;
 use crate::profile::Profile;
 use motor::{Axis, AxisModel};
 
+/// A small deterministic random source (xorshift64): the simulation's noise and
+/// impairments repeat run to run for a given seed.
+#[derive(Debug, Clone, Copy)]
+pub struct XorShift(u64);
+
+impl XorShift {
+    pub fn new(seed: u64) -> Self {
+        XorShift(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        let mut x = self.0;
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        self.0 = x;
+        (x >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 /// The default watchdog, s (docs/protocol.md).
 pub const DEFAULT_WATCHDOG: f64 = 0.1;
 

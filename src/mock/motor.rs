@@ -3,6 +3,7 @@
 //! reference with a first-order lag, an encoder that quantises it (with a little
 //! noise), and current and temperature that follow the motion.
 
+use super::XorShift;
 use crate::link::protocol::{MotorReport, MotorState, errors};
 
 /// The axis's fixed properties, in encoder counts and seconds.
@@ -46,7 +47,7 @@ pub struct Axis {
     /// An injected fault still present (its error bits), and a stuck encoder.
     pub cause: u16,
     pub stuck_at: Option<i32>,
-    noise_state: u64,
+    noise: XorShift,
 }
 
 /// Ambient temperature, degrees C.
@@ -69,7 +70,7 @@ impl Axis {
             temperature: AMBIENT,
             cause: 0,
             stuck_at: None,
-            noise_state: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
+            noise: XorShift::new(seed),
         }
     }
 
@@ -207,14 +208,9 @@ impl Axis {
         }
     }
 
-    /// Uniform in [-1, 1], from a xorshift: deterministic per axis.
+    /// Uniform in [-1, 1), deterministic per axis.
     fn next_noise(&mut self) -> f64 {
-        let mut x = self.noise_state;
-        x ^= x << 13;
-        x ^= x >> 7;
-        x ^= x << 17;
-        self.noise_state = x;
-        (x >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        2.0 * self.noise.uniform() - 1.0
     }
 
     /// Clear the error bits whose cause has gone; whether any fault remains.

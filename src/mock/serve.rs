@@ -46,19 +46,14 @@ pub struct ImpairmentCounts {
 
 struct Impairer {
     settings: Impairments,
-    rng: u64,
+    rng: super::XorShift,
     inbound: Lane,
     outbound: Lane,
 }
 
 impl Impairer {
     fn chance(&mut self) -> f64 {
-        let mut x = self.rng;
-        x ^= x << 13;
-        x ^= x >> 7;
-        x ^= x << 17;
-        self.rng = x;
-        (x >> 11) as f64 / (1u64 << 53) as f64
+        self.rng.uniform()
     }
 
     fn admit(&mut self, inbound: bool, from: Option<SocketAddr>, mut bytes: Vec<u8>, now: Instant) {
@@ -113,7 +108,7 @@ pub async fn serve(
     tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let mut impairer = Impairer {
         settings: impairments,
-        rng: impairments.seed | 1,
+        rng: super::XorShift::new(impairments.seed),
         inbound: Lane::default(),
         outbound: Lane::default(),
     };
