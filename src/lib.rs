@@ -7,6 +7,7 @@
 
 pub mod cables;
 pub mod cli;
+pub mod console;
 pub mod ik;
 pub mod kinematics;
 pub mod link;

@@ -1,0 +1,172 @@
+//! Everything an operator can ask of the console, declared once with its name
+//! (as written in keymaps) and its help text, so that the help screen and the
+//! keymap checker read the same list.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Action {
+    Stop,
+    Arm,
+    Disarm,
+    ClearFault,
+    SetZero,
+    Home,
+    SelectLeft,
+    SelectRight,
+    ToggleFrame,
+    CycleMode,
+    StepSmaller,
+    StepLarger,
+    JogXPlus,
+    JogXMinus,
+    JogYPlus,
+    JogYMinus,
+    JogZPlus,
+    JogZMinus,
+    RotXPlus,
+    RotXMinus,
+    RotYPlus,
+    RotYMinus,
+    RotZPlus,
+    RotZMinus,
+    GripperOpen,
+    GripperClose,
+    SpindleToggle,
+    SpindleFaster,
+    SpindleSlower,
+    Help,
+    Quit,
+}
+
+impl Action {
+    /// Every action, in the order the help screen lists them.
+    pub const ALL: [Action; 31] = [
+        Action::Stop,
+        Action::Arm,
+        Action::Disarm,
+        Action::ClearFault,
+        Action::SetZero,
+        Action::Home,
+        Action::SelectLeft,
+        Action::SelectRight,
+        Action::ToggleFrame,
+        Action::CycleMode,
+        Action::StepSmaller,
+        Action::StepLarger,
+        Action::JogXPlus,
+        Action::JogXMinus,
+        Action::JogYPlus,
+        Action::JogYMinus,
+        Action::JogZPlus,
+        Action::JogZMinus,
+        Action::RotXPlus,
+        Action::RotXMinus,
+        Action::RotYPlus,
+        Action::RotYMinus,
+        Action::RotZPlus,
+        Action::RotZMinus,
+        Action::GripperOpen,
+        Action::GripperClose,
+        Action::SpindleToggle,
+        Action::SpindleFaster,
+        Action::SpindleSlower,
+        Action::Help,
+        Action::Quit,
+    ];
+
+    /// The name keymaps use.
+    pub fn name(self) -> &'static str {
+        use Action::*;
+        match self {
+            Stop => "stop",
+            Arm => "arm",
+            Disarm => "disarm",
+            ClearFault => "clear_fault",
+            SetZero => "set_zero",
+            Home => "home",
+            SelectLeft => "select_left",
+            SelectRight => "select_right",
+            ToggleFrame => "toggle_frame",
+            CycleMode => "cycle_mode",
+            StepSmaller => "step_smaller",
+            StepLarger => "step_larger",
+            JogXPlus => "jog_x_plus",
+            JogXMinus => "jog_x_minus",
+            JogYPlus => "jog_y_plus",
+            JogYMinus => "jog_y_minus",
+            JogZPlus => "jog_z_plus",
+            JogZMinus => "jog_z_minus",
+            RotXPlus => "rot_x_plus",
+            RotXMinus => "rot_x_minus",
+            RotYPlus => "rot_y_plus",
+            RotYMinus => "rot_y_minus",
+            RotZPlus => "rot_z_plus",
+            RotZMinus => "rot_z_minus",
+            GripperOpen => "gripper_open",
+            GripperClose => "gripper_close",
+            SpindleToggle => "spindle_toggle",
+            SpindleFaster => "spindle_faster",
+            SpindleSlower => "spindle_slower",
+            Help => "help",
+            Quit => "quit",
+        }
+    }
+
+    /// One line for the help screen.
+    pub fn help(self) -> &'static str {
+        use Action::*;
+        match self {
+            Stop => "stop everything now: quick-stop every motor and disarm",
+            Arm => "arm the pack (motors hold their positions)",
+            Disarm => "disarm the pack (motors off; the cables hold the arms)",
+            ClearFault => "clear a fault whose cause has gone",
+            SetZero => "take the present pose as zero (disarmed only)",
+            Home => "return the selected arm to its home shape, slowly",
+            SelectLeft => "jog the left arm",
+            SelectRight => "jog the right arm",
+            ToggleFrame => "jog in the robot frame or the tool frame",
+            CycleMode => "next IK mode for the selected arm (pose, axis, position, planar)",
+            StepSmaller => "smaller jog steps",
+            StepLarger => "larger jog steps",
+            JogXPlus => "move the tool +x",
+            JogXMinus => "move the tool -x",
+            JogYPlus => "move the tool +y",
+            JogYMinus => "move the tool -y",
+            JogZPlus => "move the tool +z",
+            JogZMinus => "move the tool -z",
+            RotXPlus => "turn the tool about +x",
+            RotXMinus => "turn the tool about -x",
+            RotYPlus => "turn the tool about +y",
+            RotYMinus => "turn the tool about -y",
+            RotZPlus => "turn the tool about +z",
+            RotZMinus => "turn the tool about -z",
+            GripperOpen => "open the gripper",
+            GripperClose => "close the gripper",
+            SpindleToggle => "start or stop the grinder spindle",
+            SpindleFaster => "spindle faster",
+            SpindleSlower => "spindle slower",
+            Help => "show or hide this help",
+            Quit => "quit the console (stops the robot first)",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Action> {
+        Action::ALL.into_iter().find(|a| a.name() == name)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Action;
+
+    #[test]
+    fn names_are_unique_and_round_trip() {
+        for a in Action::ALL {
+            assert_eq!(Action::from_name(a.name()), Some(a));
+            assert_eq!(Action::ALL.iter().filter(|b| b.name() == a.name()).count(), 1);
+            assert!(!a.help().is_empty());
+        }
+    }
+}
