@@ -1,5 +1,8 @@
-//! The operator console. So far: the actions an operator can ask for and the
-//! key maps that bind them; the state, the screens and the event loop follow.
+//! The operator console. So far: the actions an operator can ask for, the key
+//! maps that bind them, and the state that actions and telemetry change (with the
+//! rate-limited setpoint stream derived from it). The screens and the terminal
+//! event loop follow.
 
 pub mod action;
 pub mod keymap;
+pub mod state;

@@ -1,0 +1,318 @@
+//! The console's state, changed only by `update` from events, so that every
+//! behaviour can be tested without a terminal. The setpoint stream is derived
+//! from it by `setpoint`, which moves the commanded cables towards the target
+//! shape no faster than the profile allows and never outside a motor's travel.
+
+use super::action::Action;
+use crate::cables::{cable_lengths, straight_lengths};
+use crate::ik::{Mode, Request, Settings, Target, solve};
+use crate::kinematics::tool_pose;
+use crate::link::protocol::{Command, MOTION_ENABLED, MOTORS, Message, PackState, Setpoint, Telemetry};
+use crate::math::{Rotation, Vec3, rad};
+use crate::motors::arm_motors;
+use crate::profile::{Profile, Tool};
+use crate::shape::{ArmShape, CABLES};
+use std::collections::VecDeque;
+
+/// Jog steps: mm and degrees, smallest first.
+pub const STEPS: [(f64, f64); 3] = [(0.1, 0.5), (1.0, 2.0), (5.0, 5.0)];
+/// Log lines kept.
+const LOG: usize = 200;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JogFrame {
+    Robot,
+    Tool,
+}
+
+#[derive(Debug, Clone)]
+pub struct ArmState {
+    /// The shape the solver last accepted: where the arm is being sent.
+    pub shape: ArmShape,
+    pub target: Target,
+    pub mode: Mode,
+}
+
+/// What the console does to the world in answer to an event.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Effect {
+    Send(Message),
+    Quit,
+}
+
+#[derive(Debug, Clone)]
+pub struct Console {
+    pub profile: Profile,
+    pub arms: Vec<ArmState>,
+    pub selected: usize,
+    pub frame: JogFrame,
+    pub step: usize,
+    /// Whether the operator has armed (the pack confirms it in telemetry).
+    pub armed: bool,
+    pub link_lost: bool,
+    pub pack: Option<Telemetry>,
+    pub gripper_closed: bool,
+    pub spindle_on: bool,
+    pub spindle_rpm: f64,
+    pub help: bool,
+    /// (seconds since start, message).
+    pub log: VecDeque<(f64, String)>,
+    pub now: f64,
+    /// Motor positions being commanded, counts (motors 1-19).
+    pub commanded: [i32; MOTORS],
+    settings: Settings,
+}
+
+impl Console {
+    pub fn new(profile: Profile) -> Self {
+        let arms = profile
+            .arms
+            .iter()
+            .map(|arm| ArmState {
+                shape: arm.home,
+                target: Target::from_pose(&tool_pose(arm, &arm.home)),
+                mode: if arm.tool == Tool::Grinder { Mode::Axis } else { Mode::Pose },
+            })
+            .collect();
+        let settings = Settings::new(&profile);
+        let mut console = Console {
+            profile,
+            arms,
+            selected: 0,
+            frame: JogFrame::Robot,
+            step: 1,
+            armed: false,
+            link_lost: false,
+            pack: None,
+            gripper_closed: false,
+            spindle_on: false,
+            spindle_rpm: 3000.0,
+            help: false,
+            log: VecDeque::new(),
+            now: 0.0,
+            commanded: [0; MOTORS],
+            settings,
+        };
+        console.commanded = console.goal_counts();
+        console
+    }
+
+    fn say(&mut self, message: impl Into<String>) {
+        if self.log.len() == LOG {
+            self.log.pop_front();
+        }
+        self.log.push_back((self.now, message.into()));
+    }
+
+    /// Why the robot may not move now, if it may not.
+    pub fn blocked(&self) -> Option<String> {
+        if self.link_lost {
+            return Some("link lost: nothing moves until it is back and the pack is armed again".into());
+        }
+        match self.pack.as_ref().map(|t| t.state) {
+            Some(PackState::Fault) => Some("pack in fault: clear the fault (c), then arm (shift-a)".into()),
+            _ if !self.armed => Some("disarmed: arm the pack (shift-a) to move".into()),
+            _ => None,
+        }
+    }
+
+    /// The one function that changes the state from an operator action.
+    pub fn act(&mut self, action: Action) -> Vec<Effect> {
+        let command = |c: Command| Effect::Send(Message::command(c, 0));
+        match action {
+            Action::Stop => {
+                self.armed = false;
+                self.spindle_on = false;
+                self.say("STOP: every motor quick-stopped, the console disarmed");
+                return vec![command(Command::QuickStop)];
+            }
+            Action::Quit => {
+                self.armed = false;
+                return vec![command(Command::QuickStop), Effect::Quit];
+            }
+            Action::Help => self.help = !self.help,
+            Action::SelectLeft | Action::SelectRight => {
+                let name = if action == Action::SelectLeft { "left" } else { "right" };
+                if let Some(i) = self.profile.arms.iter().position(|a| a.name == name) {
+                    self.selected = i;
+                }
+            }
+            Action::ToggleFrame => {
+                self.frame = if self.frame == JogFrame::Robot { JogFrame::Tool } else { JogFrame::Robot }
+            }
+            Action::CycleMode => {
+                let arm = &mut self.arms[self.selected];
+                arm.mode = match arm.mode {
+                    Mode::Pose => Mode::Axis,
+                    Mode::Axis => Mode::Position,
+                    Mode::Position => Mode::Planar,
+                    Mode::Planar => Mode::Pose,
+                };
+            }
+            Action::StepSmaller => self.step = self.step.saturating_sub(1),
+            Action::StepLarger => self.step = (self.step + 1).min(STEPS.len() - 1),
+            Action::Arm => {
+                if self.link_lost {
+                    self.say("cannot arm: the link is lost");
+                } else {
+                    // Arm where the arms are commanded now: nothing jumps.
+                    self.armed = true;
+                    self.say("armed");
+                    return vec![command(Command::Enable)];
+                }
+            }
+            Action::Disarm => {
+                self.armed = false;
+                self.say("disarmed");
+                return vec![command(Command::Disable)];
+            }
+            Action::ClearFault => return vec![command(Command::ClearFault)],
+            Action::SetZero => {
+                if self.armed {
+                    self.say("refused: set zero needs the pack disarmed");
+                } else {
+                    return vec![command(Command::SetZero)];
+                }
+            }
+            _ => {
+                if let Some(reason) = self.blocked() {
+                    self.say(format!("refused: {reason}"));
+                    return Vec::new();
+                }
+                match action {
+                    Action::Home => self.home(),
+                    Action::GripperOpen => self.gripper_closed = false,
+                    Action::GripperClose => self.gripper_closed = true,
+                    Action::SpindleToggle => self.spindle_on = !self.spindle_on,
+                    Action::SpindleFaster => self.spindle_rpm = (self.spindle_rpm + 500.0).min(self.spindle_max()),
+                    Action::SpindleSlower => self.spindle_rpm = (self.spindle_rpm - 500.0).max(0.0),
+                    jog => self.jog(jog),
+                }
+            }
+        }
+        Vec::new()
+    }
+
+    fn spindle_max(&self) -> f64 {
+        self.profile.spindle.as_ref().map_or(0.0, |s| s.max_rpm)
+    }
+
+    fn home(&mut self) {
+        let arm = &self.profile.arms[self.selected];
+        let state = &mut self.arms[self.selected];
+        state.shape = arm.home;
+        state.target = Target::from_pose(&tool_pose(arm, &arm.home));
+        self.say(format!("{} arm returning home", arm.name));
+    }
+
+    /// One jog step of the selected arm's target, solved from its present shape;
+    /// refused, with the reason, when the solver cannot reach it.
+    fn jog(&mut self, action: Action) {
+        let (mm, degrees) = STEPS[self.step];
+        let (axis, sign, turn) = match action {
+            Action::JogXPlus => (Vec3::x(), 1.0, false),
+            Action::JogXMinus => (Vec3::x(), -1.0, false),
+            Action::JogYPlus => (Vec3::y(), 1.0, false),
+            Action::JogYMinus => (Vec3::y(), -1.0, false),
+            Action::JogZPlus => (Vec3::z(), 1.0, false),
+            Action::JogZMinus => (Vec3::z(), -1.0, false),
+            Action::RotXPlus => (Vec3::x(), 1.0, true),
+            Action::RotXMinus => (Vec3::x(), -1.0, true),
+            Action::RotYPlus => (Vec3::y(), 1.0, true),
+            Action::RotYMinus => (Vec3::y(), -1.0, true),
+            Action::RotZPlus => (Vec3::z(), 1.0, true),
+            Action::RotZMinus => (Vec3::z(), -1.0, true),
+            _ => return,
+        };
+        let state = &self.arms[self.selected];
+        let direction = match self.frame {
+            JogFrame::Robot => axis,
+            JogFrame::Tool => state.target.rotation * axis,
+        };
+        let mut target = state.target;
+        if turn {
+            target.rotation = Rotation::from_scaled_axis(direction * sign * rad(degrees)) * target.rotation;
+        } else {
+            target.position += direction * sign * mm;
+        }
+        let arm = &self.profile.arms[self.selected];
+        let Some(motors) = arm_motors(&self.profile, arm) else { return };
+        let other = (0..self.arms.len())
+            .find(|&i| i != self.selected)
+            .map(|i| crate::ik::Obstacle { arm: &self.profile.arms[i], shape: self.arms[i].shape });
+        let request = Request { arm, motors, start: state.shape, target, mode: state.mode };
+        let solution = solve(&request, other.as_ref(), &self.settings);
+        if solution.reached {
+            let state = &mut self.arms[self.selected];
+            state.shape = solution.shape;
+            state.target = target;
+        } else {
+            let reason = solution.limit.map_or_else(|| "not reached".to_string(), |l| l.to_string());
+            self.say(format!("step refused: {reason}"));
+        }
+    }
+
+    /// New telemetry from the pack.
+    pub fn telemetry(&mut self, t: Telemetry) {
+        if t.state == PackState::Fault && self.pack.as_ref().is_none_or(|p| p.state != PackState::Fault) {
+            self.armed = false;
+            self.say("the pack reports a fault: see the motor table; clear it (c) once the cause is gone");
+        }
+        self.link_lost = false;
+        self.pack = Some(t);
+    }
+
+    pub fn lost(&mut self) {
+        if !self.link_lost {
+            self.say("link lost: the console has disarmed; the pack's watchdog stops the motors");
+        }
+        self.link_lost = true;
+        self.armed = false;
+    }
+
+    /// The motor counts of the target shapes (cables) and the gripper.
+    fn goal_counts(&self) -> [i32; MOTORS] {
+        let mut goal = self.commanded;
+        for (arm, state) in self.profile.arms.iter().zip(&self.arms) {
+            let Some(motors) = arm_motors(&self.profile, arm) else { continue };
+            let change = cable_lengths(arm, &state.shape) - straight_lengths(arm);
+            for c in 0..CABLES {
+                let m = motors[c];
+                // Never beyond travel, whatever the solver said.
+                let mm = change[c].clamp(m.travel[0], m.travel[1]);
+                goal[usize::from(m.id) - 1] = m.counts(mm) as i32;
+            }
+        }
+        if let Some(g) = &self.profile.gripper
+            && let Some(m) = self.profile.motor(g.motor)
+        {
+            let mm = if self.gripper_closed { g.closed } else { g.open };
+            goal[usize::from(g.motor) - 1] = m.counts(mm.clamp(m.travel[0], m.travel[1])) as i32;
+        }
+        goal
+    }
+
+    /// The next setpoint, `dt` seconds after the last: every motor moves towards
+    /// its goal by at most its speed limit times `dt`. While the robot may not
+    /// move, it holds.
+    pub fn setpoint(&mut self, dt: f64) -> Setpoint {
+        self.now += dt;
+        let moving = self.blocked().is_none();
+        if moving {
+            let goal = self.goal_counts();
+            for (i, position) in self.commanded.iter_mut().enumerate() {
+                let Some(m) = self.profile.motor((i + 1) as u8) else { continue };
+                let most = (m.speed_limit * m.counts_per_mm().abs() * dt).floor().max(1.0) as i64;
+                let step = (i64::from(goal[i]) - i64::from(*position)).clamp(-most, most);
+                *position = (i64::from(*position) + step) as i32;
+            }
+        }
+        let rpm = if moving && self.spindle_on { self.spindle_rpm } else { 0.0 };
+        Setpoint {
+            time_us: (self.now * 1e6) as u64,
+            positions: self.commanded,
+            spindle_rpm: rpm.round() as u16,
+            flags: if moving { MOTION_ENABLED } else { 0 },
+        }
+    }
+}

@@ -1,0 +1,163 @@
+//! The console's state driven by operator actions and the mock pack, without a
+//! terminal: jogs move the target and, through the pack, the measured motors;
+//! refused steps leave the target; nothing moves while disarmed; stop stops.
+
+use tendon::console::action::Action;
+use tendon::console::state::{Console, Effect};
+use tendon::link::protocol::{Command, Frame, Message, PackState, Telemetry};
+use tendon::mock::{Pack, PackConfig};
+use tendon::profile::Profile;
+
+struct Rig {
+    console: Console,
+    pack: Pack,
+    sequence: u32,
+    t: f64,
+}
+
+impl Rig {
+    fn new() -> Rig {
+        let profile = Profile::builtin().expect("valid");
+        let pack = Pack::new(PackConfig::from_profile(&profile));
+        Rig { console: Console::new(profile), pack, sequence: 0, t: 0.0 }
+    }
+
+    fn send(&mut self, message: Message) {
+        self.sequence += 1;
+        let _ = self.pack.handle(Frame { sequence: self.sequence, message }, self.t);
+    }
+
+    /// An operator action, its effects delivered to the pack.
+    fn act(&mut self, action: Action) -> Vec<Effect> {
+        let effects = self.console.act(action);
+        for e in &effects {
+            if let Effect::Send(m) = e {
+                self.send(m.clone());
+            }
+        }
+        effects
+    }
+
+    /// Run the 1 kHz loop: setpoint out, pack steps, telemetry back.
+    fn run(&mut self, seconds: f64) {
+        let end = self.t + seconds;
+        while self.t < end {
+            self.t += 0.001;
+            let s = self.console.setpoint(0.001);
+            self.send(Message::Setpoint(s));
+            self.pack.step(self.t);
+            if let Message::Telemetry(t) = self.pack.telemetry().message {
+                self.console.telemetry(*t);
+            }
+        }
+    }
+
+    fn measured(&self) -> Telemetry {
+        self.console.pack.expect("telemetry")
+    }
+}
+
+#[test]
+fn nothing_moves_while_disarmed() {
+    let mut rig = Rig::new();
+    rig.run(0.05);
+    let before = rig.console.arms[0].target;
+    rig.act(Action::JogXPlus);
+    assert_eq!(rig.console.arms[0].target, before);
+    assert!(rig.console.log.back().is_some_and(|(_, m)| m.contains("disarmed: arm the pack")), "{:?}", rig.console.log);
+    let s = rig.console.setpoint(0.001);
+    assert_eq!(s.flags, 0, "a disarmed console sends hold");
+}
+
+#[test]
+fn a_jog_moves_the_target_and_through_the_pack_the_measured_motors() {
+    let mut rig = Rig::new();
+    rig.run(0.01);
+    assert_eq!(rig.act(Action::Arm), vec![Effect::Send(Message::command(Command::Enable, 0))]);
+    rig.run(0.05);
+    assert_eq!(rig.measured().state, PackState::Armed);
+    // Bend the left arm a little: 5 mm steps in -z then x.
+    rig.act(Action::StepLarger);
+    let start = rig.console.arms[0].target.position;
+    rig.act(Action::JogZMinus);
+    rig.act(Action::JogXPlus);
+    let moved = rig.console.arms[0].target.position - start;
+    assert!((moved - tendon::math::Vec3::new(5.0, 0.0, -5.0)).norm() < 1e-9, "{moved:?}");
+    rig.run(3.0);
+    let t = rig.measured();
+    assert_eq!(t.state, PackState::Armed);
+    for m in 0..18 {
+        let error = (t.motors[m].position - rig.console.commanded[m]).abs();
+        assert!(error <= 3, "motor {} is {error} counts from its setpoint", m + 1);
+    }
+    assert!(rig.console.commanded.iter().take(9).any(|&c| c.abs() > 100), "the left arm's cables did not move");
+}
+
+#[test]
+fn setpoints_never_jump_and_never_leave_travel() {
+    let mut rig = Rig::new();
+    rig.act(Action::Arm);
+    rig.run(0.01);
+    rig.act(Action::StepLarger);
+    for _ in 0..8 {
+        rig.act(Action::JogZMinus);
+        rig.act(Action::JogXPlus);
+    }
+    let profile = Profile::builtin().expect("valid");
+    let mut last = rig.console.commanded;
+    for _ in 0..2000 {
+        let s = rig.console.setpoint(0.001);
+        for (i, (&now, &before)) in s.positions.iter().zip(&last).enumerate() {
+            let Some(m) = profile.motor((i + 1) as u8) else { continue };
+            let per_ms = m.speed_limit * m.counts_per_mm().abs() * 0.001;
+            assert!(f64::from((now - before).abs()) <= per_ms.max(1.0), "motor {} jumped", i + 1);
+            assert!(m.within_travel(m.change_mm(i64::from(now))), "motor {} beyond travel", i + 1);
+        }
+        last = s.positions;
+    }
+}
+
+#[test]
+fn a_refused_step_leaves_the_target_and_says_why() {
+    let mut rig = Rig::new();
+    rig.act(Action::Arm);
+    rig.run(0.01);
+    // The straight arm is at full reach: +z is out of reach.
+    let before = rig.console.arms[0].target;
+    rig.act(Action::JogZPlus);
+    assert_eq!(rig.console.arms[0].target, before);
+    let (_, last) = rig.console.log.back().expect("a message");
+    assert!(last.starts_with("step refused: "), "{last}");
+}
+
+#[test]
+fn stop_halts_every_motor_within_one_telemetry_period() {
+    let mut rig = Rig::new();
+    rig.act(Action::Arm);
+    rig.run(0.01);
+    rig.act(Action::StepLarger);
+    rig.act(Action::JogZMinus);
+    rig.act(Action::JogXPlus);
+    rig.run(0.2);
+    assert_eq!(rig.act(Action::Stop), vec![Effect::Send(Message::command(Command::QuickStop, 0))]);
+    assert!(!rig.console.armed);
+    rig.run(0.001);
+    assert_ne!(rig.measured().state, PackState::Armed, "the pack did not stop within 1 ms");
+    // The console holds from now on.
+    let held = rig.console.commanded;
+    rig.run(0.2);
+    assert_eq!(rig.console.commanded, held);
+}
+
+#[test]
+fn a_lost_link_disarms_and_refuses_motion() {
+    let mut rig = Rig::new();
+    rig.act(Action::Arm);
+    rig.run(0.01);
+    rig.console.lost();
+    assert!(!rig.console.armed);
+    let before = rig.console.arms[0].target;
+    rig.act(Action::JogXMinus);
+    assert_eq!(rig.console.arms[0].target, before);
+    assert!(rig.console.log.back().is_some_and(|(_, m)| m.contains("link lost")));
+}
