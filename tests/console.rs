@@ -127,7 +127,7 @@ fn a_refused_step_leaves_the_target_and_says_why() {
     rig.act(Action::JogZPlus);
     assert_eq!(rig.console.arms[0].target, before);
     let (_, last) = rig.console.log.back().expect("a message");
-    assert!(last.starts_with("step refused: "), "{last}");
+    assert!(last.starts_with("step refused: target out of reach"), "{last}");
 }
 
 #[test]

@@ -564,6 +564,7 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
     let mut convex_steps = 0;
     // The best shapes seen: an escape from a saddle may lead nowhere better.
     let mut best = (cost(&iterates), shapes.clone());
+    let mut best_at = 0;
     let mut history = vec![cost(&iterates)];
     let mut escapes = 0;
     let mut stalled = false;
@@ -659,6 +660,9 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 shapes = candidate;
                 iterates = next;
                 if cost(&iterates) < best.0 {
+                    if cost(&iterates) < best.0 * (1.0 - 1e-6) {
+                        best_at = iterations;
+                    }
                     best = (cost(&iterates), shapes.clone());
                 }
                 // Towards a reachable target the error falls fast (quadratically at
@@ -674,6 +678,9 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 history.push(cost(&iterates));
                 let n = history.len();
                 stalled = (!escaping && gain <= 0.0) || (n > 3 && history[n - 1] > 0.9 * history[n - 4]);
+                // Eight steps without a new best: an escape that leads back to
+                // where it started (a target straight past a straight arm's reach).
+                stalled |= iterations - best_at >= 8;
             }
             None => stalled = true,
         }
