@@ -161,3 +161,27 @@ fn a_lost_link_disarms_and_refuses_motion() {
     assert_eq!(rig.console.arms[0].target, before);
     assert!(rig.console.log.back().is_some_and(|(_, m)| m.contains("link lost")));
 }
+
+#[test]
+fn arming_again_starts_from_where_the_motors_are() {
+    let mut rig = Rig::new();
+    rig.act(Action::Arm);
+    rig.run(0.01);
+    rig.act(Action::StepLarger);
+    rig.act(Action::JogZMinus);
+    rig.act(Action::JogXPlus);
+    rig.run(0.1);
+    // Stopped mid-motion, the motors brake past or short of the last command.
+    rig.act(Action::Stop);
+    rig.run(0.5);
+    rig.act(Action::ClearFault);
+    rig.act(Action::Arm);
+    let measured = rig.measured().motors;
+    let first = rig.console.setpoint(0.001);
+    for (i, (m, &c)) in measured.iter().zip(&first.positions).enumerate() {
+        let profile = Profile::builtin().expect("valid");
+        let Some(motor) = profile.motor((i + 1) as u8) else { continue };
+        let per_ms = (motor.speed_limit * motor.counts_per_mm().abs() * 0.001).max(1.0);
+        assert!(f64::from((c - m.position).abs()) <= per_ms + 2.0, "motor {} jumps from {} to {c}", i + 1, m.position);
+    }
+}

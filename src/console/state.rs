@@ -155,7 +155,13 @@ impl Console {
                 if self.link_lost {
                     self.say("cannot arm: the link is lost");
                 } else {
-                    // Arm where the arms are commanded now: nothing jumps.
+                    // Arm where the motors are: the stream starts from the measured
+                    // positions, so that nothing jumps to a stale command.
+                    if let Some(t) = &self.pack {
+                        for (c, m) in self.commanded.iter_mut().zip(&t.motors) {
+                            *c = m.position;
+                        }
+                    }
                     self.armed = true;
                     self.say("armed");
                     return vec![command(Command::Enable)];
