@@ -52,9 +52,31 @@ impl Rig {
         }
     }
 
+    /// A rig whose pack has been armed and has run for 10 ms.
+    fn armed() -> Rig {
+        let mut rig = Rig::new();
+        rig.act(Action::Arm);
+        rig.run(0.01);
+        rig
+    }
+
+    /// Bend the left arm: `steps` 5 mm steps each in -z and +x.
+    fn bend(&mut self, steps: usize) {
+        self.act(Action::StepLarger);
+        for _ in 0..steps {
+            self.act(Action::JogZMinus);
+            self.act(Action::JogXPlus);
+        }
+    }
+
     fn measured(&self) -> Telemetry {
         self.console.pack.expect("telemetry")
     }
+}
+
+/// The most a motor may move in one 1 ms setpoint, counts.
+fn per_ms(m: &tendon::profile::Motor) -> f64 {
+    (m.speed_limit * m.counts_per_mm().abs() * 0.001).max(1.0)
 }
 
 #[test]
@@ -95,22 +117,15 @@ fn a_jog_moves_the_target_and_through_the_pack_the_measured_motors() {
 
 #[test]
 fn setpoints_never_jump_and_never_leave_travel() {
-    let mut rig = Rig::new();
-    rig.act(Action::Arm);
-    rig.run(0.01);
-    rig.act(Action::StepLarger);
-    for _ in 0..8 {
-        rig.act(Action::JogZMinus);
-        rig.act(Action::JogXPlus);
-    }
+    let mut rig = Rig::armed();
+    rig.bend(8);
     let profile = Profile::builtin().expect("valid");
     let mut last = rig.console.commanded;
     for _ in 0..2000 {
         let s = rig.console.setpoint(0.001);
         for (i, (&now, &before)) in s.positions.iter().zip(&last).enumerate() {
             let Some(m) = profile.motor((i + 1) as u8) else { continue };
-            let per_ms = m.speed_limit * m.counts_per_mm().abs() * 0.001;
-            assert!(f64::from((now - before).abs()) <= per_ms.max(1.0), "motor {} jumped", i + 1);
+            assert!(f64::from((now - before).abs()) <= per_ms(m), "motor {} jumped", i + 1);
             assert!(m.within_travel(m.change_mm(i64::from(now))), "motor {} beyond travel", i + 1);
         }
         last = s.positions;
@@ -119,9 +134,7 @@ fn setpoints_never_jump_and_never_leave_travel() {
 
 #[test]
 fn a_refused_step_leaves_the_target_and_says_why() {
-    let mut rig = Rig::new();
-    rig.act(Action::Arm);
-    rig.run(0.01);
+    let mut rig = Rig::armed();
     // The straight arm is at full reach: +z is out of reach.
     let before = rig.console.arms[0].target;
     rig.act(Action::JogZPlus);
@@ -132,12 +145,8 @@ fn a_refused_step_leaves_the_target_and_says_why() {
 
 #[test]
 fn stop_halts_every_motor_within_one_telemetry_period() {
-    let mut rig = Rig::new();
-    rig.act(Action::Arm);
-    rig.run(0.01);
-    rig.act(Action::StepLarger);
-    rig.act(Action::JogZMinus);
-    rig.act(Action::JogXPlus);
+    let mut rig = Rig::armed();
+    rig.bend(1);
     rig.run(0.2);
     assert_eq!(rig.act(Action::Stop), vec![Effect::Send(Message::command(Command::QuickStop, 0))]);
     assert!(!rig.console.armed);
@@ -151,9 +160,7 @@ fn stop_halts_every_motor_within_one_telemetry_period() {
 
 #[test]
 fn a_lost_link_disarms_and_refuses_motion() {
-    let mut rig = Rig::new();
-    rig.act(Action::Arm);
-    rig.run(0.01);
+    let mut rig = Rig::armed();
     rig.console.lost();
     assert!(!rig.console.armed);
     let before = rig.console.arms[0].target;
@@ -164,12 +171,8 @@ fn a_lost_link_disarms_and_refuses_motion() {
 
 #[test]
 fn arming_again_starts_from_where_the_motors_are() {
-    let mut rig = Rig::new();
-    rig.act(Action::Arm);
-    rig.run(0.01);
-    rig.act(Action::StepLarger);
-    rig.act(Action::JogZMinus);
-    rig.act(Action::JogXPlus);
+    let mut rig = Rig::armed();
+    rig.bend(1);
     rig.run(0.1);
     // Stopped mid-motion, the motors brake past or short of the last command.
     rig.act(Action::Stop);
@@ -178,10 +181,15 @@ fn arming_again_starts_from_where_the_motors_are() {
     rig.act(Action::Arm);
     let measured = rig.measured().motors;
     let first = rig.console.setpoint(0.001);
+    let profile = Profile::builtin().expect("valid");
     for (i, (m, &c)) in measured.iter().zip(&first.positions).enumerate() {
-        let profile = Profile::builtin().expect("valid");
         let Some(motor) = profile.motor((i + 1) as u8) else { continue };
-        let per_ms = (motor.speed_limit * motor.counts_per_mm().abs() * 0.001).max(1.0);
-        assert!(f64::from((c - m.position).abs()) <= per_ms + 2.0, "motor {} jumps from {} to {c}", i + 1, m.position);
+        // One millisecond's motion, and the encoder's noise.
+        assert!(
+            f64::from((c - m.position).abs()) <= per_ms(motor) + 2.0,
+            "motor {} jumps from {} to {c}",
+            i + 1,
+            m.position
+        );
     }
 }

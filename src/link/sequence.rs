@@ -24,6 +24,19 @@ impl SequenceFilter {
         }
     }
 
+    /// `accept`, keeping `stats`: a refused frame counts as stale, a gap in the
+    /// sequence as frames lost. Both ends of a link take frames through this.
+    pub fn take(&mut self, seq: u32, stats: &mut super::stats::LinkStats) -> bool {
+        let last = self.last;
+        if !self.accept(seq) {
+            stats.stale += 1;
+            return false;
+        }
+        stats.count_gap(seq, last);
+        stats.received += 1;
+        true
+    }
+
     /// Forget the sender (a reconnect, or a gap longer than the watchdog).
     pub fn reset(&mut self) {
         self.last = None;

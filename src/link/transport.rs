@@ -205,13 +205,9 @@ impl Link {
                     ..
                 }) => self.stats.count_error(super::protocol::FrameError::UnknownType),
                 Ok(frame) => {
-                    let last = self.from_pack.last();
-                    if !self.from_pack.accept(frame.sequence) {
-                        self.stats.stale += 1;
+                    if !self.from_pack.take(frame.sequence, &mut self.stats) {
                         continue;
                     }
-                    self.stats.count_gap(frame.sequence, last);
-                    self.stats.received += 1;
                     let now = Instant::now();
                     self.last_received = Some(now);
                     if let Message::Telemetry(t) = &frame.message

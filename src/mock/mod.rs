@@ -156,13 +156,9 @@ impl Pack {
         if now - self.last_heard > self.watchdog {
             self.from_console.reset();
         }
-        let last = self.from_console.last();
-        if !self.from_console.accept(frame.sequence) {
-            self.stats.stale += 1;
+        if !self.from_console.take(frame.sequence, &mut self.stats) {
             return None;
         }
-        self.stats.count_gap(frame.sequence, last);
-        self.stats.received += 1;
         self.last_heard = now;
         match frame.message {
             Message::Setpoint(s) => {

@@ -4,7 +4,7 @@
 
 use super::Pack;
 use crate::link::framing::{SerialDecoder, encode_serial};
-use crate::link::protocol::{Frame, FrameError, encode};
+use crate::link::protocol::{Frame, FrameError, MAX_FRAME, encode};
 use crate::link::transport::Channel;
 use std::collections::VecDeque;
 use std::net::SocketAddr;
@@ -116,7 +116,6 @@ pub async fn serve(
     let mut heard = false;
     let mut serial = SerialDecoder::new();
     let mut datagram = vec![0u8; 2048];
-    let mut out = Vec::with_capacity(1024);
     loop {
         tokio::select! {
             _ = tick.tick() => {
@@ -140,10 +139,15 @@ pub async fn serve(
                         replies.push(p.telemetry());
                     }
                 }
+                // Encoded for the wire before the impairments, so that corruption
+                // hits the bytes that travel (on serial, COBS and its delimiter too).
                 for frame in replies {
-                    out.clear();
-                    encode(&frame, &mut out);
-                    impairer.admit(false, None, out.clone(), now);
+                    let mut bytes = Vec::with_capacity(MAX_FRAME + 8);
+                    match &wire {
+                        PackWire::Serial(_) => encode_serial(&frame, &mut bytes),
+                        PackWire::Udp(_) | PackWire::Channel(_) => encode(&frame, &mut bytes),
+                    }
+                    impairer.admit(false, None, bytes, now);
                 }
                 for (_, bytes) in Impairer::due(&mut impairer.outbound, now) {
                     match &mut wire {
@@ -153,17 +157,7 @@ pub async fn serve(
                                 let _ = socket.try_send_to(&bytes, peer);
                             }
                         }
-                        PackWire::Serial(stream) => {
-                            out.clear();
-                            if let Ok(frame) = crate::link::protocol::decode(&bytes) {
-                                encode_serial(&frame, &mut out);
-                            } else {
-                                // A corrupted frame goes out corrupted, still delimited.
-                                out.extend_from_slice(&cobs::encode_vec(&bytes));
-                                out.push(0);
-                            }
-                            stream.write_all(&out).await?;
-                        }
+                        PackWire::Serial(stream) => stream.write_all(&bytes).await?,
                         PackWire::Channel(c) => {
                             if c.tx.send(bytes).is_err() {
                                 return Ok(());
