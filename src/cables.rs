@@ -83,3 +83,30 @@ pub fn cable_jacobian(arm: &Arm, shape: &ArmShape) -> CableJacobian {
     }
     jacobian
 }
+
+/// The shape whose cable lengths best match `lengths` (least squares over the
+/// nine cables), found by damped Gauss-Newton from `guess`: the forward
+/// kinematics of measured cables, for the pose the motors actually hold. Returns
+/// the shape and the RMS cable residual, mm (large when the cables disagree with
+/// any constant-curvature shape: slack, a slipped drum, a bad encoder).
+pub fn shape_from_lengths(arm: &Arm, lengths: &CableLengths, guess: &ArmShape) -> (ArmShape, f64) {
+    let mut shape = *guess;
+    let mut residual = lengths - cable_lengths(arm, &shape);
+    for _ in 0..30 {
+        let jacobian = cable_jacobian(arm, &shape);
+        // A little damping keeps the straight arm (where the sinc terms are flat) solvable.
+        let normal = jacobian.transpose() * jacobian + nalgebra::SMatrix::<f64, DOF, DOF>::identity() * 1e-9;
+        let Some(step) = normal.cholesky().map(|c| c.solve(&(jacobian.transpose() * residual))) else { break };
+        let trial = ArmShape(shape.0 + step);
+        let trial_residual = lengths - cable_lengths(arm, &trial);
+        if trial_residual.norm() > residual.norm() {
+            break;
+        }
+        shape = trial;
+        residual = trial_residual;
+        if step.norm() < 1e-13 {
+            break;
+        }
+    }
+    (shape, residual.norm() / (CABLES as f64).sqrt())
+}

@@ -129,12 +129,34 @@ fn check_accepts_the_shipped_profile_and_refuses_a_broken_one() {
 }
 
 #[test]
-fn no_command_prints_both_arms_at_home() {
-    let o = tendon(&[]);
+fn state_prints_both_arms_at_home() {
+    let o = tendon(&["state"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
     assert!(out.contains("arm left (grinder)") && out.contains("arm right (gripper)"), "{out}");
     assert!(out.contains("spindle on arm left: motor 20"));
+}
+
+#[test]
+fn the_console_without_a_terminal_says_what_to_do() {
+    // No command opens the console; with no terminal it must refuse, not scribble.
+    let log = std::env::temp_dir().join(format!("tendon-cli-{}.log", std::process::id()));
+    let log_arg = log.to_str().expect("utf-8 temp dir");
+    let o = tendon(&["--log", log_arg]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("the console needs a terminal") && stderr(&o).contains("tendon state"),
+        "{}",
+        stderr(&o)
+    );
+    let o = tendon(&["--log", log_arg, "console", "--link", "tcp://x:1"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--link: unknown link"), "{}", stderr(&o));
+    let keymap = temp_file("bad-keys.toml", "name = \"x\"\n[bindings]\n\"space\" = \"stop\"\n\"q\" = \"fly\"\n");
+    let o = tendon(&["--log", log_arg, "console", "--keymap", keymap.to_str().expect("utf-8 temp dir")]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("bad-keys.toml:4"), "{}", stderr(&o));
+    let _ = std::fs::remove_file(log);
 }
 
 #[test]

@@ -6,7 +6,7 @@ use approx::assert_relative_eq;
 use nalgebra::{Unit, Vector2, Vector6};
 use proptest::prelude::*;
 use std::f64::consts::PI;
-use tendon::cables::{cable_jacobian, cable_lengths, section_crossing, straight_lengths};
+use tendon::cables::{cable_jacobian, cable_lengths, section_crossing, shape_from_lengths, straight_lengths};
 use tendon::kinematics::{
     BodyPoint, body, body_jacobian, disk_jacobian, disks, forward, pose_jacobian, section_pose, tool_pose,
 };
@@ -172,6 +172,22 @@ proptest! {
             }
         }
         assert_eq!(k + 1, all.len());
+    }
+
+    #[test]
+    fn measured_cables_give_back_the_shape_from_a_straight_guess(shape in shape_strategy()) {
+        let profile = profile();
+        let arm = left(&profile);
+        let (found, residual) = shape_from_lengths(arm, &cable_lengths(arm, &shape), &ArmShape::straight());
+        prop_assert!(residual < 1e-9, "residual {residual}");
+        prop_assert!((found.0 - shape.0).norm() < 1e-7, "{found:?} vs {shape:?}");
+        // Through the encoders: counts quantise the lengths, and the pose follows closely.
+        let motors = arm_motors(&profile, arm).expect("every cable has a motor");
+        let changes = cable_lengths(arm, &shape) - straight_lengths(arm);
+        let measured = straight_lengths(arm) + from_counts(&motors, &to_counts(&motors, &changes));
+        let (found, _) = shape_from_lengths(arm, &measured, &shape);
+        let error = (tool_pose(arm, &found).translation.vector - tool_pose(arm, &shape).translation.vector).norm();
+        prop_assert!(error < 0.05, "tool {error} mm off through the encoders");
     }
 
     #[test]
@@ -342,4 +358,16 @@ fn cables_of_a_section_sum_to_its_shortening() {
         let expected: f64 = backbone[..=k].iter().sum();
         assert_relative_eq!(mean, expected, epsilon = 1e-9);
     }
+}
+
+#[test]
+fn cables_no_shape_can_explain_leave_a_residual() {
+    let profile = profile();
+    let arm = left(&profile);
+    let shape = ArmShape::from_theta_phi([(0.3, 0.5), (0.2, -1.0), (0.4, 2.0)]);
+    let mut lengths = cable_lengths(arm, &shape);
+    // One tip cable 2 mm slack: the other eight still pin the shape down nearly.
+    lengths[8] += 2.0;
+    let (_, residual) = shape_from_lengths(arm, &lengths, &shape);
+    assert!(residual > 0.1, "a slack cable must show, residual {residual}");
 }

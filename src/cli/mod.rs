@@ -5,6 +5,7 @@
 //! 3 `ik` stopped short of its target (the best shape and the reason are printed).
 
 mod check;
+mod console;
 mod fk;
 mod ik;
 mod mock;
@@ -30,6 +31,9 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// The operator console (the default with no command): jog the arms, watch
+    /// every motor and cable, stop with one key.
+    Console(console::ConsoleArgs),
     /// Forward kinematics of one arm: tool frame, cable lengths and motor counts.
     Fk(fk::FkArgs),
     /// Inverse kinematics of one arm: the shape that puts its tool on a target,
@@ -40,7 +44,7 @@ pub enum Command {
     Mock(mock::MockArgs),
     /// Validate robot profiles; exits non-zero if any is refused.
     Check(check::CheckArgs),
-    /// Print the robot's state at its home shape (the default with no command).
+    /// Print the robot's model at its home shape.
     State {
         /// Robot profile (TOML); default: the built-in profiles/ma2023.toml.
         #[arg(long, value_name = "FILE")]
@@ -49,16 +53,20 @@ pub enum Command {
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
-    if let Some(path) = &cli.log {
+    let is_console = matches!(cli.command, None | Some(Command::Console(_)));
+    // The console owns the terminal, so its diagnostics always go to a file.
+    let log = cli.log.clone().or_else(|| if is_console { console::default_log() } else { None });
+    if let Some(path) = &log {
         start_log(path)?;
     }
     match cli.command {
+        None => console::run(&console::ConsoleArgs::default(), log.as_deref()),
+        Some(Command::Console(args)) => console::run(&args, log.as_deref()),
         Some(Command::Fk(args)) => fk::run(&args),
         Some(Command::Ik(args)) => ik::run(&args),
         Some(Command::Mock(args)) => mock::run(&args),
         Some(Command::Check(args)) => Ok(check::run(&args)),
         Some(Command::State { profile }) => report::print_state(profile.as_deref()),
-        None => report::print_state(None),
     }
 }
 

@@ -219,7 +219,6 @@ impl FkReport {
 pub fn print_state(profile: Option<&Path>) -> anyhow::Result<ExitCode> {
     let profile = Profile::load_or_builtin(profile)?;
     println!("tendon {}: robot \"{}\": {}", env!("CARGO_PKG_VERSION"), profile.name, profile.description);
-    println!("(the operator console arrives with a later release; this prints the model at the home shape)");
     for arm in &profile.arms {
         println!();
         print!("{}", FkReport::new(&profile, arm, &arm.home)?.text());

@@ -36,13 +36,14 @@ pub enum Action {
     SpindleToggle,
     SpindleFaster,
     SpindleSlower,
+    NextPanel,
     Help,
     Quit,
 }
 
 impl Action {
     /// Every action, in the order the help screen lists them.
-    pub const ALL: [Action; 31] = [
+    pub const ALL: [Action; 32] = [
         Action::Stop,
         Action::Arm,
         Action::Disarm,
@@ -72,6 +73,7 @@ impl Action {
         Action::SpindleToggle,
         Action::SpindleFaster,
         Action::SpindleSlower,
+        Action::NextPanel,
         Action::Help,
         Action::Quit,
     ];
@@ -109,6 +111,7 @@ impl Action {
             SpindleToggle => "spindle_toggle",
             SpindleFaster => "spindle_faster",
             SpindleSlower => "spindle_slower",
+            NextPanel => "next_panel",
             Help => "help",
             Quit => "quit",
         }
@@ -117,17 +120,18 @@ impl Action {
     /// One line for the help screen.
     pub fn help(self) -> &'static str {
         use Action::*;
+        // Short, so that the help screen fits two columns in 80x24.
         match self {
-            Stop => "stop everything now: quick-stop every motor and disarm",
-            Arm => "arm the pack (motors hold their positions)",
-            Disarm => "disarm the pack (motors off; the cables hold the arms)",
-            ClearFault => "clear a fault whose cause has gone",
-            SetZero => "take the present pose as zero (disarmed only)",
-            Home => "return the selected arm to its home shape, slowly",
+            Stop => "STOP: quick-stop, disarm",
+            Arm => "arm the pack",
+            Disarm => "disarm (motors off)",
+            ClearFault => "clear a fault once fixed",
+            SetZero => "zero here (disarmed only)",
+            Home => "selected arm home, slowly",
             SelectLeft => "jog the left arm",
             SelectRight => "jog the right arm",
-            ToggleFrame => "jog in the robot frame or the tool frame",
-            CycleMode => "next IK mode for the selected arm (pose, axis, position, planar)",
+            ToggleFrame => "jog in robot / tool frame",
+            CycleMode => "next IK mode",
             StepSmaller => "smaller jog steps",
             StepLarger => "larger jog steps",
             JogXPlus => "move the tool +x",
@@ -144,11 +148,12 @@ impl Action {
             RotZMinus => "turn the tool about -z",
             GripperOpen => "open the gripper",
             GripperClose => "close the gripper",
-            SpindleToggle => "start or stop the grinder spindle",
-            SpindleFaster => "spindle faster",
-            SpindleSlower => "spindle slower",
-            Help => "show or hide this help",
-            Quit => "quit the console (stops the robot first)",
+            SpindleToggle => "spindle on / off",
+            SpindleFaster => "spindle +500 rpm",
+            SpindleSlower => "spindle -500 rpm",
+            NextPanel => "next panel (small screen)",
+            Help => "show / hide this help",
+            Quit => "quit (stops the robot)",
         }
     }
 

@@ -5,4 +5,6 @@
 
 pub mod action;
 pub mod keymap;
+pub mod run;
 pub mod state;
+pub mod view;

@@ -4,15 +4,17 @@
 //! shape no faster than the profile allows and never outside a motor's travel.
 
 use super::action::Action;
-use crate::cables::{cable_lengths, straight_lengths};
+use crate::cables::{CableLengths, cable_lengths, shape_from_lengths, straight_lengths};
 use crate::ik::{Mode, Request, Settings, Target, solve};
 use crate::kinematics::tool_pose;
-use crate::link::protocol::{Command, MOTION_ENABLED, MOTORS, Message, PackState, Setpoint, Telemetry};
+use crate::link::protocol::{Command, MOTION_ENABLED, MOTORS, Message, PackState, Reply, Setpoint, Telemetry};
+use crate::link::stats::LinkStats;
 use crate::math::{Rotation, Vec3, rad};
 use crate::motors::arm_motors;
 use crate::profile::{Profile, Tool};
-use crate::shape::{ArmShape, CABLES};
+use crate::shape::{ArmShape, CABLES, SECTIONS, unwrap_angle};
 use std::collections::VecDeque;
+use std::time::Duration;
 
 /// Jog steps: mm and degrees, smallest first.
 pub const STEPS: [(f64, f64); 3] = [(0.1, 0.5), (1.0, 2.0), (5.0, 5.0)];
@@ -25,12 +27,76 @@ pub enum JogFrame {
     Tool,
 }
 
+/// What a terminal too small for every panel shows, one at a time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Panel {
+    Overview,
+    Cables,
+    Motors,
+    Link,
+}
+
+impl Panel {
+    pub const ALL: [Panel; 4] = [Panel::Overview, Panel::Cables, Panel::Motors, Panel::Link];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Panel::Overview => "overview",
+            Panel::Cables => "cables",
+            Panel::Motors => "motors",
+            Panel::Link => "link and log",
+        }
+    }
+
+    pub fn next(self) -> Panel {
+        let i = Panel::ALL.iter().position(|&p| p == self).unwrap_or(0);
+        Panel::ALL[(i + 1) % Panel::ALL.len()]
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct ArmState {
     /// The shape the solver last accepted: where the arm is being sent.
     pub shape: ArmShape,
     pub target: Target,
     pub mode: Mode,
+    /// Each section's phi, unwrapped along the arm's motion, rad.
+    pub phi: [f64; SECTIONS],
+    /// The shape the measured cables say the arm has, and how well they fit it
+    /// (RMS cable residual, mm); `None` before telemetry.
+    pub measured: Option<(ArmShape, f64)>,
+}
+
+impl ArmState {
+    fn accept(&mut self, shape: ArmShape, target: Target) {
+        for i in 0..SECTIONS {
+            // A straight section has no phi to follow: keep the last one.
+            if shape.theta(i) > 1e-9 {
+                self.phi[i] = unwrap_angle(shape.phi(i), self.phi[i]);
+            }
+        }
+        self.shape = shape;
+        self.target = target;
+    }
+}
+
+/// The latest solve, for the tip panel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveReport {
+    pub arm: usize,
+    pub reached: bool,
+    pub position_error: f64,
+    pub rotation_error: f64,
+    pub iterations: usize,
+    pub elapsed: Duration,
+}
+
+/// What the console knows of its link, copied in by the loop that owns it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LinkView {
+    pub address: String,
+    pub stats: LinkStats,
+    pub since_last: Option<Duration>,
 }
 
 /// What the console does to the world in answer to an event.
@@ -55,6 +121,11 @@ pub struct Console {
     pub spindle_on: bool,
     pub spindle_rpm: f64,
     pub help: bool,
+    pub panel: Panel,
+    pub solve: Option<SolveReport>,
+    pub link: LinkView,
+    /// Where diagnostics go, for the help screen.
+    pub log_path: Option<String>,
     /// (seconds since start, message).
     pub log: VecDeque<(f64, String)>,
     pub now: f64,
@@ -68,10 +139,16 @@ impl Console {
         let arms = profile
             .arms
             .iter()
-            .map(|arm| ArmState {
-                shape: arm.home,
-                target: Target::from_pose(&tool_pose(arm, &arm.home)),
-                mode: if arm.tool == Tool::Grinder { Mode::Axis } else { Mode::Pose },
+            .map(|arm| {
+                let mut state = ArmState {
+                    shape: arm.home,
+                    target: Target::from_pose(&tool_pose(arm, &arm.home)),
+                    mode: if arm.tool == Tool::Grinder { Mode::Axis } else { Mode::Pose },
+                    phi: [0.0; SECTIONS],
+                    measured: None,
+                };
+                state.phi = std::array::from_fn(|i| arm.home.phi(i));
+                state
             })
             .collect();
         let settings = Settings::new(&profile);
@@ -88,6 +165,10 @@ impl Console {
             spindle_on: false,
             spindle_rpm: 3000.0,
             help: false,
+            panel: Panel::Overview,
+            solve: None,
+            link: LinkView::default(),
+            log_path: None,
             log: VecDeque::new(),
             now: 0.0,
             commanded: [0; MOTORS],
@@ -97,7 +178,8 @@ impl Console {
         console
     }
 
-    fn say(&mut self, message: impl Into<String>) {
+    /// Add a line to the operator's message log.
+    pub fn say(&mut self, message: impl Into<String>) {
         if self.log.len() == LOG {
             self.log.pop_front();
         }
@@ -131,6 +213,7 @@ impl Console {
                 return vec![command(Command::QuickStop), Effect::Quit];
             }
             Action::Help => self.help = !self.help,
+            Action::NextPanel => self.panel = self.panel.next(),
             Action::SelectLeft | Action::SelectRight => {
                 let name = if action == Action::SelectLeft { "left" } else { "right" };
                 if let Some(i) = self.profile.arms.iter().position(|a| a.name == name) {
@@ -205,9 +288,7 @@ impl Console {
 
     fn home(&mut self) {
         let arm = &self.profile.arms[self.selected];
-        let state = &mut self.arms[self.selected];
-        state.shape = arm.home;
-        state.target = Target::from_pose(&tool_pose(arm, &arm.home));
+        self.arms[self.selected].accept(arm.home, Target::from_pose(&tool_pose(arm, &arm.home)));
         self.say(format!("{} arm returning home", arm.name));
     }
 
@@ -248,10 +329,16 @@ impl Console {
             .map(|i| crate::ik::Obstacle { arm: &self.profile.arms[i], shape: self.arms[i].shape });
         let request = Request { arm, motors, start: state.shape, target, mode: state.mode };
         let solution = solve(&request, other.as_ref(), &self.settings);
+        self.solve = Some(SolveReport {
+            arm: self.selected,
+            reached: solution.reached,
+            position_error: solution.position_error,
+            rotation_error: solution.rotation_error,
+            iterations: solution.iterations,
+            elapsed: solution.elapsed,
+        });
         if solution.reached {
-            let state = &mut self.arms[self.selected];
-            state.shape = solution.shape;
-            state.target = target;
+            self.arms[self.selected].accept(solution.shape, target);
         } else {
             let reason = solution.limit.map_or_else(|| "not reached".to_string(), |l| l.to_string());
             self.say(format!("step refused: {reason}"));
@@ -266,6 +353,63 @@ impl Console {
         }
         self.link_lost = false;
         self.pack = Some(t);
+    }
+
+    /// Fit each arm's shape to its measured cables (warm-started from the last
+    /// fit), for the measured tip pose. Cheap; the screen calls it before drawing.
+    pub fn refresh_measured(&mut self) {
+        for (i, arm) in self.profile.arms.iter().enumerate() {
+            let Some(lengths) = self.measured_lengths(i) else { continue };
+            let state = &mut self.arms[i];
+            let guess = state.measured.map_or(state.shape, |(shape, _)| shape);
+            state.measured = Some(shape_from_lengths(arm, &lengths, &guess));
+        }
+    }
+
+    /// Cable lengths, mm, of arm `i` from motor counts (commanded or measured).
+    fn lengths_from_counts(&self, i: usize, counts: impl Fn(usize) -> i32) -> Option<CableLengths> {
+        let arm = &self.profile.arms[i];
+        let motors = arm_motors(&self.profile, arm)?;
+        let straight = straight_lengths(arm);
+        Some(CableLengths::from_fn(|c, _| {
+            let m = motors[c];
+            straight[c] + m.change_mm(i64::from(counts(usize::from(m.id) - 1)))
+        }))
+    }
+
+    /// The cable lengths being commanded to arm `i`, mm.
+    pub fn commanded_lengths(&self, i: usize) -> Option<CableLengths> {
+        self.lengths_from_counts(i, |m| self.commanded[m])
+    }
+
+    /// The cable lengths the pack measures on arm `i`, mm.
+    pub fn measured_lengths(&self, i: usize) -> Option<CableLengths> {
+        let t = self.pack.as_ref()?;
+        self.lengths_from_counts(i, |m| t.motors[m].position)
+    }
+
+    /// The pack's answer to a command: refusals are told to the operator.
+    pub fn acknowledged(&mut self, code: u8, reply: Reply) {
+        let name = match crate::link::protocol::command(code) {
+            Some(Command::Enable) => "arm",
+            Some(Command::Disable) => "disarm",
+            Some(Command::QuickStop) => "stop",
+            Some(Command::ClearFault) => "clear fault",
+            Some(Command::SetZero) => "set zero",
+            Some(Command::SetWatchdog) => "set watchdog",
+            None => "an unknown command",
+        };
+        let why = match reply {
+            Reply::Accepted => return,
+            Reply::UnknownCommand => "it does not know the command; check the pack's firmware version",
+            Reply::NotInThisState => "not in its present state (disarm first, or clear the fault)",
+            Reply::FaultCausePresent => "the fault's cause is still there; see the motor table",
+            Reply::ArgumentOutOfRange => "the value is out of its range",
+        };
+        if code == Command::Enable as u8 {
+            self.armed = false;
+        }
+        self.say(format!("the pack refused {name}: {why}"));
     }
 
     pub fn lost(&mut self) {

@@ -62,12 +62,12 @@ impl Program {
     /// The step, and whether it took the convex program.
     pub fn solve(&self) -> Result<(DVector<f64>, bool), StepError> {
         let mut direct = self.direct();
-        // A free step longer than the trust region is shortened along itself: the
-        // region only guards the linearisation, and the shortened step is still
-        // feasible (the constraints are convex and hold at d = 0).
-        let longest = direct.amax();
-        if longest > self.trust_region {
-            direct *= self.trust_region / longest;
+        // A free step longer than the trust region is the Levenberg-Marquardt
+        // step that just fits it (more damping, turning it towards steepest
+        // descent), not the Gauss-Newton step cut short: near a singular shape the
+        // Gauss-Newton direction can lead far from the nearest solution.
+        if direct.amax() > self.trust_region {
+            direct = self.fitted(direct);
         }
         if self.admits(&direct) {
             return Ok((direct, false));
@@ -78,11 +78,42 @@ impl Program {
         self.convex().map(|d| (d, true))
     }
 
+    /// The damped step whose largest coordinate is the trust region (within 2 %),
+    /// by bisection on the extra damping; `free` is the undamped one, too long.
+    fn fitted(&self, free: DVector<f64>) -> DVector<f64> {
+        let trust = self.trust_region;
+        // The scale of the Hessians bounds the damping that can be needed.
+        let scale = self.blocks.iter().map(|b| b.hessian.diagonal().amax()).fold(1e-12, f64::max);
+        let (mut low, mut high) = (0.0_f64, scale * 1e3);
+        let longest = free.amax();
+        let mut best = free * (trust / longest);
+        for _ in 0..40 {
+            let mu = if low == 0.0 { high * 1e-9 } else { (low * high).sqrt() };
+            let d = self.damped(mu);
+            let longest = d.amax();
+            if longest > trust {
+                low = mu;
+            } else {
+                best = d;
+                high = mu;
+                if longest >= 0.98 * trust {
+                    break;
+                }
+            }
+        }
+        best
+    }
+
     /// The unconstrained minimiser, arm by arm (the objective does not couple them).
     pub fn direct(&self) -> DVector<f64> {
+        self.damped(0.0)
+    }
+
+    /// The unconstrained minimiser with `extra` damping added.
+    fn damped(&self, extra: f64) -> DVector<f64> {
         let mut step = DVector::zeros(self.size());
         for (k, block) in self.blocks.iter().enumerate() {
-            let mut h = block.hessian;
+            let mut h = block.hessian + SMatrix::<f64, DOF, DOF>::identity() * extra;
             let mut g = block.gradient;
             for &i in &block.fixed {
                 h.row_mut(i).fill(0.0);

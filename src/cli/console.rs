@@ -1,0 +1,81 @@
+//! `tendon console` (and `tendon` with no command): the operator console.
+
+use crate::console::keymap::Keymap;
+use crate::console::run::{Options, run as run_console};
+use crate::console::view::Theme;
+use crate::link::transport::Address;
+use crate::profile::Profile;
+use anyhow::Context;
+use clap::Args;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+#[derive(Debug, Clone, Args)]
+pub struct ConsoleArgs {
+    /// The actuation pack: udp://HOST:PORT, serial:PATH@BAUD, or mock (the
+    /// built-in simulated pack).
+    #[arg(long, value_name = "ADDRESS", default_value = "mock")]
+    pub link: Option<String>,
+    /// Robot profile (TOML); default: the built-in profiles/ma2023.toml.
+    #[arg(long, value_name = "FILE")]
+    pub profile: Option<PathBuf>,
+    /// Key map (TOML); default: the built-in keymaps/default.toml.
+    #[arg(long, value_name = "FILE")]
+    pub keymap: Option<PathBuf>,
+    /// No colours (also when the NO_COLOR environment variable is set).
+    #[arg(long)]
+    pub no_color: bool,
+    /// Setpoints per second.
+    #[arg(long, value_name = "HZ", default_value_t = 1000.0)]
+    pub rate: f64,
+    /// Milliseconds without telemetry before the link counts as lost.
+    #[arg(long, value_name = "MS", default_value_t = 250)]
+    pub timeout_ms: u64,
+}
+
+impl Default for ConsoleArgs {
+    /// What `tendon` with no command runs: the built-in mock pack, profile and keys.
+    fn default() -> Self {
+        ConsoleArgs { link: None, profile: None, keymap: None, no_color: false, rate: 1000.0, timeout_ms: 250 }
+    }
+}
+
+/// Where diagnostics go by default: the user's state directory.
+pub fn default_log() -> Option<PathBuf> {
+    let dir = dirs::state_dir().or_else(dirs::data_local_dir)?.join("tendon");
+    std::fs::create_dir_all(&dir).ok()?;
+    Some(dir.join("console.log"))
+}
+
+/// Check everything the console reads before the terminal is taken over, so
+/// that a mistake prints as a plain message.
+pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
+    let address: Address =
+        args.link.as_deref().unwrap_or("mock").parse().map_err(|e: String| anyhow::anyhow!("--link: {e}"))?;
+    if !(args.rate.is_finite() && (10.0..=2000.0).contains(&args.rate)) {
+        anyhow::bail!("--rate {}: give a setpoint rate from 10 to 2000 per second", args.rate);
+    }
+    let profile = Profile::load_or_builtin(args.profile.as_deref())?;
+    let keymap = match &args.keymap {
+        Some(path) => Keymap::load(path)?,
+        None => Keymap::builtin().context("the built-in key map")?,
+    };
+    if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
+        anyhow::bail!(
+            "the console needs a terminal; run it in one (over SSH: ssh -t HOST tendon), \
+             or use `tendon state` to print the robot's model"
+        );
+    }
+    run_console(Options {
+        address,
+        profile,
+        keymap,
+        theme: Theme::from_env(args.no_color),
+        log_path: log.map(Path::to_path_buf),
+        rate_hz: args.rate,
+        link_timeout: Duration::from_millis(args.timeout_ms),
+    })?;
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,257 @@
+//! The console's event loop: the terminal, the keys and the link, on tokio.
+//!
+//! Two halves that share the `Console` behind a mutex held only for
+//! microseconds at a time:
+//! - `drive`, a task on the runtime's worker threads, owns the link: the
+//!   setpoint stream at its fixed rate (which also feeds the pack's watchdog),
+//!   the telemetry coming back, the operator's commands, and link-loss detection;
+//! - `interact`, on the calling thread, owns the terminal: keys, resizes and a
+//!   redraw tick. Drawing writes to a terminal that may be slow (SSH), so it never
+//!   runs on a thread the stream needs.
+
+use super::action::Action;
+use super::keymap::Keymap;
+use super::state::{Console, Effect};
+use super::view::{Theme, draw};
+use crate::link::protocol::{Command, Message};
+use crate::link::transport::{Address, Link};
+use crate::profile::Profile;
+use crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
+use futures_util::StreamExt;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+
+/// Everything the console needs to start.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub address: Address,
+    pub profile: Profile,
+    pub keymap: Keymap,
+    pub theme: Theme,
+    pub log_path: Option<PathBuf>,
+    /// Setpoints per second.
+    pub rate_hz: f64,
+    /// No telemetry for this long and the link counts as lost.
+    pub link_timeout: Duration,
+}
+
+/// Redraws per second.
+const FRAME_RATE: f64 = 25.0;
+/// The longest interval one setpoint may cover: after a stall the stream
+/// resumes at its rate limit, it does not catch up in one jump.
+const MAX_DT: f64 = 0.01;
+
+/// The console's state, shared by the two halves.
+pub type Shared = Arc<Mutex<Console>>;
+
+/// Lock the state; a panic elsewhere while it was held does not stop the stop key.
+pub fn lock(shared: &Shared) -> MutexGuard<'_, Console> {
+    shared.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// Open the link (starting the in-process mock pack for `mock`), take over the
+/// terminal, and run until the operator quits or the session hangs up.
+pub fn run(options: Options) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    runtime.block_on(async move {
+        let (link, mock) = crate::mock::serve::connect(&options.address, &options.profile).await?;
+        let mut console = Console::new(options.profile.clone());
+        console.link.address = match options.address {
+            Address::Mock => "mock (built-in simulated pack)".into(),
+            ref a => a.to_string(),
+        };
+        console.log_path = options.log_path.as_ref().map(|p| p.display().to_string());
+        let shared: Shared = Arc::new(Mutex::new(console));
+        let (commands, outgoing) = mpsc::unbounded_channel();
+        let period = Duration::from_secs_f64(1.0 / options.rate_hz);
+        let stream = tokio::spawn(drive(link, shared.clone(), outgoing, period, options.link_timeout));
+        tracing::info!(address = %options.address, rate_hz = options.rate_hz, "console started");
+
+        let mut terminal = ratatui::try_init()?;
+        let result = interact(&mut terminal, &shared, &options.keymap, &options.theme, &commands).await;
+        ratatui::restore();
+
+        // The quick-stop that quitting queued goes out before the stream ends.
+        drop(commands);
+        let _ = tokio::time::timeout(Duration::from_millis(500), stream).await;
+        drop(mock);
+        tracing::info!("console stopped");
+        result
+    })
+}
+
+/// What a key asks for: its binding, or for ctrl-c when nothing binds it, quit
+/// (which stops the robot first). Key releases are ignored (terminals over SSH
+/// send none; those that do would jog twice).
+pub fn key_action(keymap: &Keymap, key: &KeyEvent) -> Option<Action> {
+    if key.kind == KeyEventKind::Release {
+        return None;
+    }
+    keymap.action(key).or_else(|| {
+        (key.code == KeyCode::Char('c') && key.modifiers.contains(KeyModifiers::CONTROL)).then_some(Action::Quit)
+    })
+}
+
+/// Apply one key to the state and queue what it sends; true when it quits.
+pub fn press(shared: &Shared, keymap: &Keymap, key: &KeyEvent, commands: &mpsc::UnboundedSender<Message>) -> bool {
+    let Some(action) = key_action(keymap, key) else { return false };
+    let effects = lock(shared).act(action);
+    tracing::debug!(action = action.name(), "key");
+    let mut quit = false;
+    for effect in effects {
+        match effect {
+            Effect::Send(message) => {
+                let _ = commands.send(message);
+            }
+            Effect::Quit => quit = true,
+        }
+    }
+    quit
+}
+
+async fn interact(
+    terminal: &mut ratatui::DefaultTerminal,
+    shared: &Shared,
+    keymap: &Keymap,
+    theme: &Theme,
+    commands: &mpsc::UnboundedSender<Message>,
+) -> anyhow::Result<()> {
+    let mut events = crossterm::event::EventStream::new();
+    let mut redraw = tokio::time::interval(Duration::from_secs_f64(1.0 / FRAME_RATE));
+    redraw.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut hangup = hangup_signals()?;
+    loop {
+        tokio::select! {
+            event = events.next() => match event {
+                Some(Ok(Event::Key(key))) => {
+                    if press(shared, keymap, &key, commands) {
+                        return Ok(());
+                    }
+                }
+                Some(Ok(Event::Resize(..))) => paint(terminal, shared, keymap, theme)?,
+                Some(Ok(_)) => {}
+                Some(Err(e)) => {
+                    stop(shared, commands, "the terminal failed");
+                    return Err(anyhow::anyhow!("cannot read the terminal: {e}"));
+                }
+                None => {
+                    stop(shared, commands, "the terminal closed");
+                    return Ok(());
+                }
+            },
+            _ = redraw.tick() => paint(terminal, shared, keymap, theme)?,
+            _ = hangup.recv() => {
+                // The SSH session dropped or the console was told to end: stop first.
+                stop(shared, commands, "hung up or terminated");
+                return Ok(());
+            }
+        }
+    }
+}
+
+/// Quick-stop every motor and disarm, for an exit the operator did not ask for.
+fn stop(shared: &Shared, commands: &mpsc::UnboundedSender<Message>, why: &str) {
+    tracing::warn!(why, "stopping the robot");
+    lock(shared).act(Action::Stop);
+    let _ = commands.send(Message::command(Command::QuickStop, 0));
+}
+
+/// SIGHUP and SIGTERM as one stream of wake-ups.
+fn hangup_signals() -> std::io::Result<mpsc::UnboundedReceiver<()>> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let (tx, rx) = mpsc::unbounded_channel();
+    for kind in [SignalKind::hangup(), SignalKind::terminate()] {
+        let mut s = signal(kind)?;
+        let tx = tx.clone();
+        tokio::spawn(async move {
+            while s.recv().await.is_some() {
+                let _ = tx.send(());
+            }
+        });
+    }
+    Ok(rx)
+}
+
+/// Draw from a copy of the state, so that the lock is not held while the
+/// terminal is written to.
+fn paint(
+    terminal: &mut ratatui::DefaultTerminal,
+    shared: &Shared,
+    keymap: &Keymap,
+    theme: &Theme,
+) -> anyhow::Result<()> {
+    let snapshot = {
+        let mut console = lock(shared);
+        console.refresh_measured();
+        console.clone()
+    };
+    terminal.draw(|frame| draw(frame, &snapshot, keymap, theme))?;
+    Ok(())
+}
+
+/// The link's half: setpoints at `period`, telemetry in, commands out, until
+/// the command channel closes. Never waits on the terminal.
+pub async fn drive(
+    mut link: Link,
+    shared: Shared,
+    mut commands: mpsc::UnboundedReceiver<Message>,
+    period: Duration,
+    timeout: Duration,
+) {
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let opened = Instant::now();
+    let mut last = Instant::now();
+    let mut failures = 0u64;
+    loop {
+        tokio::select! {
+            biased;
+            command = commands.recv() => match command {
+                Some(message) => {
+                    if let Err(e) = link.send(message).await {
+                        tracing::warn!(error = %e, "command not sent");
+                        lock(&shared).say(format!("command not sent: {e}; check the link"));
+                    }
+                }
+                None => break,
+            },
+            _ = tick.tick() => {
+                let now = Instant::now();
+                let dt = (now - last).as_secs_f64().min(MAX_DT);
+                last = now;
+                let setpoint = {
+                    let mut console = lock(&shared);
+                    if link.lost(timeout, opened) {
+                        console.lost();
+                    }
+                    console.link.stats.clone_from(&link.stats);
+                    console.link.since_last = link.since_last();
+                    console.setpoint(dt)
+                };
+                if let Err(e) = link.send(Message::Setpoint(setpoint)).await {
+                    failures += 1;
+                    // Once a second at most: a dead link fails at every tick.
+                    if failures % 1000 == 1 {
+                        tracing::warn!(error = %e, failures, "setpoint not sent");
+                    }
+                }
+            }
+            frame = link.recv(Duration::from_secs(1)) => match frame {
+                Ok(Some(frame)) => match frame.message {
+                    Message::Telemetry(t) => lock(&shared).telemetry(*t),
+                    Message::Ack { command, reply, .. } => lock(&shared).acknowledged(command, reply),
+                    _ => {}
+                },
+                Ok(None) => {}
+                Err(e) => {
+                    // A UDP peer that is not there yet answers with "connection refused";
+                    // the loss timeout tells the operator, so only pause and go on.
+                    tracing::debug!(error = %e, "receive failed");
+                    tokio::time::sleep(period).await;
+                }
+            },
+        }
+    }
+}

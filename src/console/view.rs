@@ -1,0 +1,588 @@
+//! The console's screens, drawn from its state and nothing else: `draw` is a
+//! pure function of (`Console`, `Keymap`, `Theme`) and the frame's size, so the
+//! tests render it into `ratatui`'s `TestBackend` at any size.
+//!
+//! A terminal of at least 150x44 shows every panel at once; a smaller one shows
+//! the status line, one panel (the `next_panel` key cycles them) and the latest
+//! message. Below 60x16 it only says that the terminal is too small.
+
+use super::action::Action;
+use super::keymap::Keymap;
+use super::state::{Console, JogFrame, Panel, STEPS};
+use crate::ik::Mode;
+use crate::kinematics::{disks, tool_pose};
+use crate::link::protocol::{MotorReport, MotorState, PackState, errors};
+use crate::math::{Point, Vec3, deg};
+use crate::motors::arm_motors;
+use crate::profile::Profile;
+use crate::shape::{ArmShape, CABLES_PER_SECTION, SECTION_NAMES};
+use ratatui::Frame;
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::style::{Color, Modifier, Style};
+use ratatui::symbols::Marker;
+use ratatui::text::{Line, Span};
+use ratatui::widgets::canvas::{Canvas, Line as Segment, Points};
+use ratatui::widgets::{Block, Borders, Cell, Clear, Paragraph, Row, Table};
+
+/// The smallest terminal the console draws in.
+pub const MIN_SIZE: (u16, u16) = (60, 16);
+/// The smallest terminal that shows every panel at once.
+pub const FULL_SIZE: (u16, u16) = (150, 44);
+
+/// Colours, or (NO_COLOR, `--no-color`) none: then states are told apart by
+/// symbols and by bold and reversed text.
+#[derive(Debug, Clone, Copy)]
+pub struct Theme {
+    pub color: bool,
+}
+
+impl Theme {
+    /// Colour unless `NO_COLOR` is set to anything non-empty or `no_color` is asked for.
+    pub fn from_env(no_color: bool) -> Theme {
+        let env = std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty());
+        Theme { color: !(no_color || env) }
+    }
+
+    fn paint(&self, color: Color, plain: Modifier) -> Style {
+        if self.color { Style::new().fg(color) } else { Style::new().add_modifier(plain) }
+    }
+
+    fn fault(&self) -> Style {
+        self.paint(Color::Red, Modifier::REVERSED).add_modifier(Modifier::BOLD)
+    }
+
+    fn warn(&self) -> Style {
+        self.paint(Color::Yellow, Modifier::BOLD)
+    }
+
+    fn good(&self) -> Style {
+        self.paint(Color::Green, Modifier::empty())
+    }
+
+    fn dim(&self) -> Style {
+        self.paint(Color::DarkGray, Modifier::empty())
+    }
+
+    /// How near a limit is: a fraction of it past 80 % warns, past 95 % alarms.
+    fn usage(&self, used: f64) -> Style {
+        if used > 0.95 {
+            self.fault()
+        } else if used > 0.8 {
+            self.warn()
+        } else {
+            Style::new()
+        }
+    }
+
+    fn title(&self) -> Style {
+        Style::new().add_modifier(Modifier::BOLD)
+    }
+
+    fn arm(&self, i: usize) -> Color {
+        match (self.color, i) {
+            (false, _) => Color::Reset,
+            (true, 0) => Color::Cyan,
+            (true, _) => Color::Magenta,
+        }
+    }
+}
+
+/// Draw the whole screen.
+pub fn draw(frame: &mut Frame, console: &Console, keymap: &Keymap, theme: &Theme) {
+    let area = frame.area();
+    if area.width < MIN_SIZE.0 || area.height < MIN_SIZE.1 {
+        let text = format!(
+            "terminal too small: {}x{}; make it at least {}x{} (space still stops)",
+            area.width, area.height, MIN_SIZE.0, MIN_SIZE.1
+        );
+        frame.render_widget(Paragraph::new(text).wrap(ratatui::widgets::Wrap { trim: true }), area);
+        return;
+    }
+    let [status, body, footer] =
+        Layout::vertical([Constraint::Length(1), Constraint::Min(0), Constraint::Length(1)]).areas(area);
+    frame.render_widget(status_line(console, theme), status);
+    frame.render_widget(message_line(console, keymap, theme), footer);
+    if area.width >= FULL_SIZE.0 && area.height >= FULL_SIZE.1 {
+        let [top, middle, bottom] =
+            Layout::vertical([Constraint::Length(16), Constraint::Length(23), Constraint::Min(3)]).areas(body);
+        let [views, tip, link] =
+            Layout::horizontal([Constraint::Min(30), Constraint::Length(64), Constraint::Length(44)]).areas(top);
+        arm_views(frame, views, console, theme, true);
+        tip_panel(frame, tip, console, theme, true);
+        link_panel(frame, link, console, theme, true);
+        let [cables, motors] =
+            Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(middle);
+        cable_table(frame, cables, console, theme, true);
+        motor_table(frame, motors, console, theme, true);
+        log_panel(frame, bottom, console, theme, true);
+    } else {
+        match console.panel {
+            Panel::Overview => {
+                let [tip, views] = if body.width >= 120 {
+                    Layout::horizontal([Constraint::Length(64), Constraint::Min(0)]).areas(body)
+                } else {
+                    Layout::vertical([Constraint::Length(11), Constraint::Min(0)]).areas(body)
+                };
+                tip_panel(frame, tip, console, theme, false);
+                arm_views(frame, views, console, theme, false);
+            }
+            Panel::Cables => cable_table(frame, body, console, theme, false),
+            Panel::Motors => motor_table(frame, body, console, theme, false),
+            Panel::Link => {
+                let [link, log] = Layout::vertical([Constraint::Length(9), Constraint::Min(0)]).areas(body);
+                link_panel(frame, link, console, theme, false);
+                log_panel(frame, log, console, theme, false);
+            }
+        }
+    }
+    if console.help {
+        help_overlay(frame, area, keymap, console, theme);
+    }
+}
+
+/// A panel's frame: boxed when there is room, a titled rule when there is not.
+fn block<'a>(title: impl Into<Line<'a>>, boxed: bool, theme: &Theme) -> Block<'a> {
+    let borders = if boxed { Borders::ALL } else { Borders::TOP };
+    Block::new().borders(borders).title(title).title_style(theme.title()).border_style(theme.dim())
+}
+
+/// The small-terminal title: this panel, and what `next_panel` shows next.
+fn folded_title(console: &Console, name: &str, boxed: bool) -> String {
+    if boxed { format!(" {name} ") } else { format!(" {name} (next: {}) ", console.panel.next().name()) }
+}
+
+fn pack_state(console: &Console) -> (&'static str, &'static str) {
+    if console.link_lost {
+        return ("LINK LOST", "x");
+    }
+    match console.pack.as_ref().map(|t| t.state) {
+        None => ("NO TELEMETRY", "?"),
+        Some(PackState::Fault) => ("FAULT", "!"),
+        Some(PackState::Stopping) => ("STOPPING", "!"),
+        Some(PackState::Armed) if console.armed => ("ARMED", "*"),
+        Some(PackState::Armed) => ("ARMED (pack)", "*"),
+        Some(PackState::Idle) => ("DISARMED", "-"),
+    }
+}
+
+fn status_line<'a>(console: &'a Console, theme: &Theme) -> Paragraph<'a> {
+    let arm = &console.profile.arms[console.selected];
+    let state = &console.arms[console.selected];
+    let (mm, degrees) = STEPS[console.step];
+    let (pack, symbol) = pack_state(console);
+    let pack_style = match pack {
+        "ARMED" => theme.good().add_modifier(Modifier::BOLD),
+        "DISARMED" => theme.title(),
+        _ => theme.fault(),
+    };
+    let frame = if console.frame == JogFrame::Robot { "robot frame" } else { "tool frame" };
+    let line = Line::from(vec![
+        Span::styled(format!("[{symbol} {pack}]"), pack_style),
+        Span::raw(" "),
+        Span::styled(format!("{} arm", arm.name), Style::new().fg(theme.arm(console.selected)).bold()),
+        Span::raw(format!(" ({}) | {} | {frame} | step {mm} mm {degrees} deg", arm.tool.name(), state.mode.name())),
+    ]);
+    Paragraph::new(line)
+}
+
+/// The bottom line: why nothing moves, or the latest message, and where help is.
+fn message_line<'a>(console: &'a Console, keymap: &Keymap, theme: &Theme) -> Paragraph<'a> {
+    let help = keymap.keys_for(Action::Help).first().map(|k| format!("  [{k}: help]")).unwrap_or_default();
+    let stop = keymap.keys_for(Action::Stop).first().map(|k| format!("[{k}: STOP]")).unwrap_or_default();
+    let (text, style) = match (console.log.back(), console.blocked()) {
+        (Some((t, m)), _) if console.now - t < 5.0 => (m.clone(), message_style(m, theme)),
+        (_, Some(reason)) => (reason, theme.warn()),
+        (Some((_, m)), None) => (m.clone(), theme.dim()),
+        (None, None) => ("ready".to_string(), theme.dim()),
+    };
+    Paragraph::new(Line::from(vec![
+        Span::styled(stop, theme.title()),
+        Span::raw(" "),
+        Span::styled(text, style),
+        Span::raw(help),
+    ]))
+}
+
+fn message_style(message: &str, theme: &Theme) -> Style {
+    if message.starts_with("STOP") || message.contains("fault") || message.contains("lost") {
+        theme.fault()
+    } else if message.contains("refused") || message.starts_with("cannot") {
+        theme.warn()
+    } else {
+        Style::new()
+    }
+}
+
+fn axis_text(axis: Vec3) -> String {
+    format!("({:6.3} {:6.3} {:6.3})", axis.x, axis.y, axis.z)
+}
+
+fn tip_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, boxed: bool) {
+    let i = console.selected;
+    let arm = &console.profile.arms[i];
+    let state = &console.arms[i];
+    let target = state.target;
+    let mut lines = vec![Line::styled("          x mm      y mm      z mm    tool axis", theme.dim())];
+    let row = |label: &str, p: Vec3, axis: Vec3| {
+        Line::raw(format!("{label:<8}{:9.2} {:9.2} {:9.2}  {}", p.x, p.y, p.z, axis_text(axis)))
+    };
+    lines.push(row("target", target.position, target.axis()));
+    match state.measured {
+        Some((shape, fit)) => {
+            let pose = tool_pose(arm, &shape);
+            let measured = pose.translation.vector;
+            let axis = pose.rotation * Vec3::z();
+            lines.push(row("measured", measured, axis));
+            let mm = (measured - target.position).norm();
+            let angle = match state.mode {
+                Mode::Pose => deg((target.rotation.inverse() * pose.rotation).angle()),
+                _ => deg(axis.angle(&target.axis())),
+            };
+            let style = if mm > 1.0 || fit > 0.5 { theme.warn() } else { Style::new() };
+            lines.push(Line::styled(format!("error   {mm:8.3} mm {angle:7.3} deg   cables fit to {fit:.3} mm"), style));
+        }
+        None => lines.push(Line::styled("measured  (no telemetry yet)", theme.dim())),
+    }
+    match console.solve.filter(|s| s.arm == i) {
+        Some(s) => {
+            let word = if s.reached { "reached" } else { "REFUSED" };
+            let style = if s.reached { Style::new() } else { theme.warn() };
+            lines.push(Line::styled(
+                format!(
+                    "IK      {word} {:.2e} mm {:.2e} deg, {} it, {} us",
+                    s.position_error,
+                    deg(s.rotation_error),
+                    s.iterations,
+                    s.elapsed.as_micros()
+                ),
+                style,
+            ));
+        }
+        None => lines.push(Line::styled("IK      (no jog yet)", theme.dim())),
+    }
+    lines.push(Line::styled("section   theta   of its limit         phi", theme.dim()));
+    for (s, name) in SECTION_NAMES.iter().enumerate() {
+        let theta = state.shape.theta(s);
+        let limit = arm.sections[s].theta_max;
+        let used = theta / limit;
+        let style = theme.usage(used);
+        lines.push(Line::from(vec![
+            Span::raw(format!("{name:<8}{:6.1} deg ", deg(theta))),
+            Span::styled(format!("{} {:3.0}%", gauge(used, 10), 100.0 * used), style),
+            Span::raw(format!("  {:7.1} deg", deg(state.phi[s]))),
+        ]));
+    }
+    let title = folded_title(console, &format!("{} tip ({})", arm.name, arm.tool.name()), boxed);
+    frame.render_widget(Paragraph::new(lines).block(block(title, boxed, theme)), area);
+}
+
+/// `[#####.....]`: a fraction of a limit, clamped to the bar.
+fn gauge(fraction: f64, width: usize) -> String {
+    let filled = ((fraction.clamp(0.0, 1.0) * width as f64).round() as usize).min(width);
+    format!("[{}{}]", "#".repeat(filled), ".".repeat(width - filled))
+}
+
+/// The robot's extent, mm: the reach of the longest arm beyond its base.
+fn reach(profile: &Profile) -> (f64, f64) {
+    let length = |a: &crate::profile::Arm| {
+        a.sections.iter().map(|s| s.length).sum::<f64>() + a.t_tip_tool.translation.vector.norm()
+    };
+    let reach = profile.arms.iter().map(length).fold(0.0, f64::max);
+    let offset = profile.arms.iter().map(|a| a.t_robot_base.translation.vector.amax()).fold(0.0, f64::max);
+    (reach, offset)
+}
+
+/// The backbone, disk centre by disk centre, then the tool point.
+fn backbone(arm: &crate::profile::Arm, shape: &ArmShape) -> Vec<Point> {
+    let mut points: Vec<Point> = vec![Point::from(arm.t_robot_base.translation.vector)];
+    points.extend(disks(arm, shape).iter().map(|d| d.centre()));
+    points.push(Point::from(tool_pose(arm, shape).translation.vector));
+    points
+}
+
+/// Two projections of both arms: the side (x across, z up) and the top (x
+/// across, y up). Lines are the commanded shapes, dots the measured ones, `+` the
+/// selected arm's target.
+fn arm_views(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, boxed: bool) {
+    let title = folded_title(console, "arms: side x-z | top x-y", boxed);
+    let outer = block(title, boxed, theme);
+    let inner = outer.inner(area);
+    frame.render_widget(outer, area);
+    if inner.width < 8 || inner.height < 3 {
+        return;
+    }
+    let [side, top] = Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(inner);
+    let (reach, offset) = reach(&console.profile);
+    // A continuum arm bends sideways to well under its length.
+    let half = offset + 0.75 * reach;
+    let shapes: Vec<(Vec<Point>, Option<Vec<Point>>)> = console
+        .profile
+        .arms
+        .iter()
+        .zip(&console.arms)
+        .map(|(arm, s)| (backbone(arm, &s.shape), s.measured.map(|(m, _)| backbone(arm, &m))))
+        .collect();
+    let target = console.arms[console.selected].target.position;
+    let views: [(Rect, Projection, [f64; 2], &str); 2] =
+        [(side, |p| (p.x, p.z), [-0.05 * reach, 1.05 * reach], "z"), (top, |p| (p.x, p.y), [-half, half], "y")];
+    for (rect, project, vertical, name) in views {
+        // Square dots: a braille dot is half a cell wide and a quarter cell high,
+        // and a cell is about twice as high as wide.
+        let (x_bounds, y_bounds) = fit_bounds([-half, half], vertical, rect);
+        let canvas = Canvas::default().marker(Marker::Braille).x_bounds(x_bounds).y_bounds(y_bounds).paint(|ctx| {
+            for (i, (commanded, measured)) in shapes.iter().enumerate() {
+                let color = theme.arm(i);
+                for pair in commanded.windows(2) {
+                    let (x1, y1) = project(&pair[0]);
+                    let (x2, y2) = project(&pair[1]);
+                    ctx.draw(&Segment { x1, y1, x2, y2, color });
+                }
+                if let Some(measured) = measured {
+                    let coords: Vec<(f64, f64)> = measured.iter().map(project).collect();
+                    let dots = if theme.color { Color::White } else { Color::Reset };
+                    ctx.draw(&Points { coords: &coords, color: dots });
+                }
+            }
+            ctx.layer();
+            let (x, y) = project(&Point::from(target));
+            ctx.print(x, y, Span::styled("+", theme.title()));
+            ctx.print(x_bounds[0], y_bounds[1], Span::styled(format!("{name}^ x>"), theme.dim()));
+        });
+        frame.render_widget(canvas, rect);
+    }
+}
+
+/// A view's plane: the robot-frame point to (across, up).
+type Projection = fn(&Point) -> (f64, f64);
+
+/// Widen one pair of bounds so that a dot covers as many mm across as up.
+fn fit_bounds(x: [f64; 2], y: [f64; 2], rect: Rect) -> ([f64; 2], [f64; 2]) {
+    let dots_x = f64::from(rect.width.max(1)) * 2.0;
+    let dots_y = f64::from(rect.height.max(1)) * 4.0;
+    let scale = ((x[1] - x[0]) / dots_x).max((y[1] - y[0]) / dots_y);
+    let widen = |b: [f64; 2], dots: f64| {
+        let middle = 0.5 * (b[0] + b[1]);
+        [middle - 0.5 * scale * dots, middle + 0.5 * scale * dots]
+    };
+    (widen(x, dots_x), widen(y, dots_y))
+}
+
+fn cable_table(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, boxed: bool) {
+    let header = Row::new(["cable", "motor", "cmd mm", "meas mm", "change", "of travel"]).style(theme.dim());
+    let mut rows = Vec::new();
+    for (i, arm) in console.profile.arms.iter().enumerate() {
+        let Some(motors) = arm_motors(&console.profile, arm) else { continue };
+        let commanded = console.commanded_lengths(i);
+        let measured = console.measured_lengths(i);
+        let straight = crate::cables::straight_lengths(arm);
+        for (c, cable) in arm.cables.iter().enumerate() {
+            let m = motors[c];
+            let change = commanded.map_or(0.0, |l| l[c] - straight[c]);
+            let limit = if change < 0.0 { -m.travel[0] } else { m.travel[1] };
+            let used = change.abs() / limit;
+            let style = theme.usage(used);
+            let name = cable_name(arm, c);
+            let number = |l: Option<crate::cables::CableLengths>| l.map_or("-".to_string(), |l| format!("{:.2}", l[c]));
+            rows.push(Row::new(vec![
+                Cell::from(name).style(Style::new().fg(theme.arm(i))),
+                Cell::from(m.id.to_string()),
+                Cell::from(number(commanded)),
+                Cell::from(number(measured)),
+                Cell::from(format!("{change:+.2}")),
+                Cell::from(format!("{} {:3.0}%", gauge(used, 8), 100.0 * used)).style(style),
+            ]));
+        }
+    }
+    let title = folded_title(console, "cables: commanded and measured", boxed);
+    let table = Table::new(rows, columns(&[14, 5, 8, 8, 7, 15])).header(header);
+    frame.render_widget(table.block(block(title, boxed, theme)), area);
+}
+
+/// Fixed column widths, the last one taking what is left.
+fn columns(widths: &[u16]) -> Vec<Constraint> {
+    let last = widths.len().saturating_sub(1);
+    widths
+        .iter()
+        .enumerate()
+        .map(|(i, &w)| if i == last { Constraint::Min(w) } else { Constraint::Length(w) })
+        .collect()
+}
+
+/// A cable by arm, section and number within its section: "left tip 2".
+fn cable_name(arm: &crate::profile::Arm, c: usize) -> String {
+    format!("{} {} {}", arm.name, SECTION_NAMES[arm.cables[c].section], c % CABLES_PER_SECTION + 1)
+}
+
+/// What each motor drives, by id.
+fn motor_label(profile: &Profile, id: u8) -> String {
+    for arm in &profile.arms {
+        if let Some(c) = arm.cables.iter().position(|c| c.motor == id) {
+            return cable_name(arm, c);
+        }
+    }
+    if profile.gripper.as_ref().is_some_and(|g| g.motor == id) {
+        return "gripper".into();
+    }
+    if profile.spindle.as_ref().is_some_and(|s| s.motor == id) {
+        return "spindle".into();
+    }
+    "(unused)".into()
+}
+
+/// Error bits by their short names, `-` for none.
+pub fn error_names(bits: u16) -> String {
+    let names = [
+        (errors::FOLLOWING, "FOLLOW"),
+        (errors::OVER_CURRENT, "CURRENT"),
+        (errors::OVER_TEMPERATURE, "TEMP"),
+        (errors::ENCODER, "ENCODER"),
+        (errors::TRAVEL_LIMIT, "TRAVEL"),
+        (errors::WATCHDOG, "WATCHDOG"),
+        (errors::SETPOINT_OUT_OF_RANGE, "RANGE"),
+    ];
+    let set: Vec<&str> = names.iter().filter(|(bit, _)| bits & bit != 0).map(|(_, n)| *n).collect();
+    if set.is_empty() { "-".into() } else { set.join(" ") }
+}
+
+fn motor_state(state: MotorState) -> &'static str {
+    match state {
+        MotorState::Disabled => "off",
+        MotorState::Ready => "ready",
+        MotorState::Enabled => "on",
+        MotorState::QuickStop => "QSTOP",
+        MotorState::Fault => "FAULT",
+    }
+}
+
+fn motor_table(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, boxed: bool) {
+    let header =
+        Row::new([" ", "id", "drives", "cmd", "meas", "error", "mA", "degC", "state", "errors"]).style(theme.dim());
+    let mut rows = Vec::new();
+    for (m, &commanded) in console.commanded.iter().enumerate() {
+        let id = (m + 1) as u8;
+        let report: Option<&MotorReport> = console.pack.as_ref().map(|t| &t.motors[m]);
+        let faulted = report.is_some_and(|r| r.state == MotorState::Fault || r.errors & errors::FAULTS != 0);
+        let mut cells = vec![
+            Cell::from(if faulted { "!" } else { " " }),
+            Cell::from(id.to_string()),
+            Cell::from(motor_label(&console.profile, id)),
+            Cell::from(commanded.to_string()),
+        ];
+        match report {
+            Some(r) => cells.extend([
+                Cell::from(r.position.to_string()),
+                Cell::from((i64::from(commanded) - i64::from(r.position)).to_string()),
+                Cell::from(r.current_ma.to_string()),
+                Cell::from(format!("{:.1}", f64::from(r.temperature_decidegrees) / 10.0)),
+                Cell::from(motor_state(r.state)),
+                Cell::from(error_names(r.errors)),
+            ]),
+            None => cells.extend((0..6).map(|_| Cell::from("-"))),
+        }
+        let row = Row::new(cells);
+        rows.push(if faulted { row.style(theme.fault()) } else { row });
+    }
+    if let Some(spindle) = &console.profile.spindle {
+        let commanded = if console.spindle_on && console.blocked().is_none() { console.spindle_rpm } else { 0.0 };
+        let measured = console.pack.as_ref().map_or("-".to_string(), |t| format!("{} rpm", t.spindle_rpm));
+        rows.push(Row::new(vec![
+            Cell::from(" "),
+            Cell::from(spindle.motor.to_string()),
+            Cell::from("spindle"),
+            Cell::from(format!("{commanded:.0} rpm")),
+            Cell::from(measured),
+        ]));
+    }
+    let title = folded_title(console, "motors (counts)", boxed);
+    let table = Table::new(rows, columns(&[1, 2, 14, 9, 9, 6, 5, 5, 5, 6])).header(header);
+    frame.render_widget(table.block(block(title, boxed, theme)), area);
+}
+
+fn link_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, boxed: bool) {
+    let link = &console.link;
+    let stats = &link.stats;
+    let ms = |s: Option<f64>| s.map_or("-".to_string(), |s| format!("{:.2} ms", s * 1e3));
+    let (pack, _) = pack_state(console);
+    let state = if console.link_lost {
+        Span::styled("LOST: no telemetry; the pack's watchdog stops it", theme.fault())
+    } else if console.pack.is_some() {
+        Span::styled("ok", theme.good())
+    } else {
+        Span::styled("waiting for the pack", theme.warn())
+    };
+    let errors = stats.error_total();
+    let detail: Vec<String> = stats.errors.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    let error_style = if errors > 0 { theme.warn() } else { Style::new() };
+    let last = link.since_last.map_or("never".to_string(), |d| format!("{:.0} ms ago", d.as_secs_f64() * 1e3));
+    let gripper = if console.gripper_closed { "closed" } else { "open" };
+    let lines = vec![
+        Line::raw(format!("address  {}", link.address)),
+        Line::from(vec![Span::raw("link     "), state]),
+        Line::raw(format!("round    {} (mean {})", ms(stats.round_trip), ms(stats.round_trip_mean))),
+        Line::raw(format!("frames   sent {} received {}", stats.sent, stats.received)),
+        Line::raw(format!("loss     {:.2}% ({} lost, {} stale)", 100.0 * stats.loss(), stats.lost, stats.stale)),
+        Line::styled(format!("errors   {errors} {}", detail.join(" ")), error_style),
+        Line::raw(format!("last     {last}")),
+        Line::raw(format!("pack     {pack}, gripper {gripper}")),
+    ];
+    let title = folded_title(console, "link", boxed);
+    frame.render_widget(Paragraph::new(lines).block(block(title, boxed, theme)), area);
+}
+
+fn log_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, boxed: bool) {
+    let rows = usize::from(area.height.saturating_sub(if boxed { 2 } else { 1 }));
+    let lines: Vec<Line> = console
+        .log
+        .iter()
+        .rev()
+        .take(rows)
+        .rev()
+        .map(|(t, m)| Line::styled(format!("{t:8.1} s  {m}"), message_style(m, theme)))
+        .collect();
+    frame.render_widget(Paragraph::new(lines).block(block(" messages ", boxed, theme)), area);
+}
+
+fn help_overlay(frame: &mut Frame, area: Rect, keymap: &Keymap, console: &Console, theme: &Theme) {
+    let entries: Vec<(String, &str)> = Action::ALL
+        .iter()
+        .map(|&a| {
+            let keys: Vec<String> = keymap.keys_for(a).iter().map(|k| k.to_string()).collect();
+            (if keys.is_empty() { "(unbound)".into() } else { keys.join(" ") }, a.help())
+        })
+        .collect();
+    let log = console.log_path.as_deref().map_or("diagnostics: not written".into(), |p| format!("diagnostics: {p}"));
+    let width = area.width.saturating_sub(2).min(100);
+    let usable = usize::from(area.height.saturating_sub(5));
+    let columns = if entries.len() <= usable { 1 } else { 2 };
+    let per_column = entries.len().div_ceil(columns);
+    let column_width = usize::from(width.saturating_sub(2)) / columns;
+    let key_width = entries.iter().map(|(k, _)| k.chars().count()).max().unwrap_or(0).min(column_width / 3);
+    let mut lines: Vec<Line> = (0..per_column)
+        .map(|r| {
+            let spans: Vec<Span> = (0..columns)
+                .filter_map(|c| entries.get(c * per_column + r))
+                .map(|(keys, help)| {
+                    let text = format!("{keys:>key_width$}  {help}");
+                    Span::raw(format!("{:<column_width$}", truncate(&text, column_width.saturating_sub(1))))
+                })
+                .collect();
+            Line::from(spans)
+        })
+        .collect();
+    lines.push(Line::styled(truncate(&log, usize::from(width.saturating_sub(2))), theme.dim()));
+    let height = (lines.len() as u16 + 2).min(area.height);
+    let rect = Rect { x: area.x + (area.width - width) / 2, y: area.y + (area.height - height) / 2, width, height };
+    frame.render_widget(Clear, rect);
+    let title = format!(" keys: {} (? closes) ", keymap.name);
+    frame.render_widget(Paragraph::new(lines).block(block(title, true, theme)), rect);
+}
+
+fn truncate(text: &str, width: usize) -> String {
+    if text.chars().count() <= width {
+        text.to_string()
+    } else {
+        let mut cut: String = text.chars().take(width.saturating_sub(1)).collect();
+        cut.push('~');
+        cut
+    }
+}
