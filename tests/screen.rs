@@ -1,43 +1,180 @@
 //! The screens, rendered into `ratatui`'s `TestBackend` from a console driven by
-//! the mock pack: what an operator looks for is on them, at 80x24 and 200x60.
+//! the mock pack, checked for what an operator looks for: the tip coordinates, a
+//! cable's length, a fault marker, why a step was refused, the keys.
 
 mod common;
 use common::Rig;
 use ratatui::Terminal;
 use ratatui::backend::TestBackend;
+use ratatui::buffer::Buffer;
+use ratatui::style::{Color, Modifier};
 use tendon::console::action::Action;
 use tendon::console::keymap::Keymap;
-use tendon::console::view::{Theme, draw};
+use tendon::console::state::Panel;
+use tendon::console::view::{FULL_SIZE, MIN_SIZE, Theme, draw};
+use tendon::link::protocol::errors;
 
-fn render(rig: &mut Rig, width: u16, height: u16, theme: Theme) -> String {
+const COLOR: Theme = Theme { color: true };
+
+fn buffer(rig: &mut Rig, keymap: &Keymap, width: u16, height: u16, theme: Theme) -> Buffer {
     rig.console.refresh_measured();
-    let keymap = Keymap::builtin().expect("the built-in keymap is valid");
     let mut terminal = Terminal::new(TestBackend::new(width, height)).expect("a test terminal");
-    terminal.draw(|f| draw(f, &rig.console, &keymap, &theme)).expect("drawn");
-    let buffer = terminal.backend().buffer();
-    let mut text = String::new();
-    for y in 0..height {
-        for x in 0..width {
-            text.push_str(buffer[(x, y)].symbol());
-        }
-        text.push('\n');
-    }
-    text
+    terminal.draw(|f| draw(f, &rig.console, keymap, &theme)).expect("drawn");
+    terminal.backend().buffer().clone()
 }
 
-#[test]
-fn look() {
+fn lines(buffer: &Buffer) -> Vec<String> {
+    let area = buffer.area;
+    (0..area.height).map(|y| (0..area.width).map(|x| buffer[(x, y)].symbol()).collect()).collect()
+}
+
+fn screen(rig: &mut Rig, width: u16, height: u16) -> Vec<String> {
+    lines(&buffer(rig, &Keymap::builtin().expect("valid"), width, height, COLOR))
+}
+
+fn line_with<'a>(screen: &'a [String], text: &str) -> &'a str {
+    screen.iter().find(|l| l.contains(text)).unwrap_or_else(|| panic!("no line with {text:?}:\n{}", screen.join("\n")))
+}
+
+/// An armed console whose left arm has been jogged to a bent shape and settled.
+fn bent() -> Rig {
     let mut rig = Rig::armed();
     rig.bend(3);
     rig.run(1.0);
-    println!("{}", render(&mut rig, 80, 24, Theme { color: true }));
-    rig.console.act(Action::NextPanel);
-    println!("{}", render(&mut rig, 80, 24, Theme { color: true }));
-    rig.console.act(Action::NextPanel);
-    println!("{}", render(&mut rig, 80, 24, Theme { color: true }));
-    rig.console.act(Action::NextPanel);
-    println!("{}", render(&mut rig, 80, 24, Theme { color: true }));
-    println!("{}", render(&mut rig, 200, 60, Theme { color: true }));
-    rig.console.act(Action::Help);
-    println!("{}", render(&mut rig, 80, 24, Theme { color: true }));
+    rig
+}
+
+#[test]
+fn the_overview_shows_target_and_measured_tip_in_80x24() {
+    let mut rig = bent();
+    let screen = screen(&mut rig, 80, 24);
+    let target = rig.console.arms[0].target.position;
+    let row = line_with(&screen, "target");
+    for value in [target.x, target.y, target.z] {
+        assert!(row.contains(&format!("{value:.2}")), "{row}");
+    }
+    // The measured tip follows the target within the mock's tracking.
+    let measured = line_with(&screen, "measured");
+    let z: f64 = measured.split_whitespace().nth(3).and_then(|v| v.parse().ok()).expect("a z value");
+    assert!((z - target.z).abs() < 0.5, "{measured}");
+    assert!(screen[0].contains("ARMED") && screen[0].contains("left arm"), "{}", screen[0]);
+    assert!(line_with(&screen, "middle").contains("deg"));
+}
+
+#[test]
+fn the_cable_panel_shows_each_cables_commanded_and_measured_length() {
+    let mut rig = bent();
+    rig.console.panel = Panel::Cables;
+    let screen = screen(&mut rig, 80, 24);
+    let commanded = rig.console.commanded_lengths(0).expect("lengths");
+    let measured = rig.console.measured_lengths(0).expect("telemetry");
+    let row = line_with(&screen, "left middle 3");
+    assert!(row.contains(&format!("{:.2}", commanded[5])), "{row}");
+    assert!(row.contains(&format!("{:.2}", measured[5])), "{row}");
+    assert!(row.contains('%'));
+}
+
+#[test]
+fn a_faulted_motor_stands_out_with_and_without_colour() {
+    let mut rig = bent();
+    rig.pack.inject(4, errors::OVER_TEMPERATURE);
+    rig.run(0.05);
+    rig.console.panel = Panel::Motors;
+    let keymap = Keymap::builtin().expect("valid");
+    for theme in [COLOR, Theme { color: false }] {
+        let buffer = buffer(&mut rig, &keymap, 80, 24, theme);
+        let screen = lines(&buffer);
+        let row = screen.iter().position(|l| l.contains("left middle 2")).expect("motor 5's row");
+        assert!(screen[row].starts_with('!') && screen[row].contains("FAULT") && screen[row].contains("TEMP"));
+        let cell = &buffer[(8, row as u16)];
+        if theme.color {
+            assert_eq!(cell.fg, Color::Red);
+        } else {
+            assert!(cell.modifier.contains(Modifier::REVERSED), "without colour a fault is reversed");
+        }
+        assert!(screen[0].contains("FAULT"), "{}", screen[0]);
+        let healthy = screen.iter().position(|l| l.contains("left middle 1")).expect("motor 4's row");
+        assert!(!screen[healthy].starts_with('!'));
+    }
+}
+
+#[test]
+fn without_colour_nothing_is_coloured() {
+    let mut rig = bent();
+    let keymap = Keymap::builtin().expect("valid");
+    for (w, h) in [(80, 24), (200, 60)] {
+        let buffer = buffer(&mut rig, &keymap, w, h, Theme { color: false });
+        assert!(buffer.content.iter().all(|c| c.fg == Color::Reset && c.bg == Color::Reset), "{w}x{h}");
+    }
+}
+
+#[test]
+fn a_refused_step_says_why_on_the_bottom_line() {
+    let mut rig = Rig::armed();
+    rig.act(Action::JogZPlus);
+    let screen = screen(&mut rig, 80, 24);
+    assert!(screen[23].contains("step refused: target out of reach"), "{}", screen[23]);
+    assert!(screen[23].contains("STOP"), "the stop key is always on screen");
+}
+
+#[test]
+fn the_big_screen_shows_every_panel_at_once() {
+    let mut rig = Rig::armed();
+    rig.act(Action::JogZPlus);
+    rig.bend(3);
+    rig.run(1.0);
+    let screen = screen(&mut rig, 200, 60);
+    for title in ["arms: side x-z", "left tip", "link", "cables:", "motors (counts)", "messages"] {
+        line_with(&screen, title);
+    }
+    line_with(&screen, "right tip 3");
+    line_with(&screen, "spindle");
+    line_with(&screen, "step refused");
+    assert!(line_with(&screen, "target").contains(&format!("{:.2}", rig.console.arms[0].target.position.z)));
+}
+
+#[test]
+fn every_size_draws_without_panic_and_tiny_ones_say_so() {
+    let mut rig = bent();
+    rig.console.help = true;
+    let keymap = Keymap::builtin().expect("valid");
+    for w in (1..=210).step_by(7) {
+        for h in (1..=64).step_by(3) {
+            for panel in Panel::ALL {
+                rig.console.panel = panel;
+                let screen = lines(&buffer(&mut rig, &keymap, w, h, COLOR));
+                if w < MIN_SIZE.0 || h < MIN_SIZE.1 {
+                    let text = screen.concat();
+                    assert!(w < 20 || h < 3 || text.contains("too small"), "{w}x{h}: {text}");
+                }
+            }
+        }
+    }
+    let _ = FULL_SIZE;
+}
+
+#[test]
+fn help_lists_the_active_keymaps_keys_and_the_log_file() {
+    let mut rig = Rig::new();
+    rig.console.help = true;
+    rig.console.log_path = Some("/var/tmp/tendon.log".into());
+    let vi = Keymap::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/keymaps/vi.toml"))).expect("vi");
+    rig.console.use_keymap(&vi);
+    let screen = lines(&buffer(&mut rig, &vi, 80, 24, COLOR));
+    assert!(screen[23].contains("arm the pack (ctrl-a)"), "messages name the active keymap's keys: {}", screen[23]);
+    assert!(line_with(&screen, "move the tool -x").contains(" h "), "vi moves -x with h");
+    line_with(&screen, "keys: vi");
+    line_with(&screen, "/var/tmp/tendon.log");
+    // Every action is listed.
+    for action in Action::ALL {
+        line_with(&screen, &action.help()[..action.help().len().min(20)]);
+    }
+    insta::assert_snapshot!("help_vi_80x24", screen.join("\n"));
+}
+
+#[test]
+fn cable_panel_snapshot() {
+    let mut rig = bent();
+    rig.console.panel = Panel::Cables;
+    insta::assert_snapshot!("cables_80x24", screen(&mut rig, 80, 24).join("\n"));
 }

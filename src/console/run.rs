@@ -58,6 +58,7 @@ pub fn run(options: Options) -> anyhow::Result<()> {
     runtime.block_on(async move {
         let (link, mock) = crate::mock::serve::connect(&options.address, &options.profile).await?;
         let mut console = Console::new(options.profile.clone());
+        console.use_keymap(&options.keymap);
         console.link.address = match options.address {
             Address::Mock => "mock (built-in simulated pack)".into(),
             ref a => a.to_string(),

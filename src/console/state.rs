@@ -4,6 +4,7 @@
 //! shape no faster than the profile allows and never outside a motor's travel.
 
 use super::action::Action;
+use super::keymap::Keymap;
 use crate::cables::{CableLengths, cable_lengths, shape_from_lengths, straight_lengths};
 use crate::ik::{Mode, Request, Settings, Target, solve};
 use crate::kinematics::tool_pose;
@@ -13,7 +14,7 @@ use crate::math::{Rotation, Vec3, rad};
 use crate::motors::arm_motors;
 use crate::profile::{Profile, Tool};
 use crate::shape::{ArmShape, CABLES, SECTIONS, unwrap_angle};
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::time::Duration;
 
 /// Jog steps: mm and degrees, smallest first.
@@ -131,6 +132,8 @@ pub struct Console {
     pub now: f64,
     /// Motor positions being commanded, counts (motors 1-19).
     pub commanded: [i32; MOTORS],
+    /// The first key bound to each action, for messages.
+    keys: BTreeMap<Action, String>,
     settings: Settings,
 }
 
@@ -172,10 +175,25 @@ impl Console {
             log: VecDeque::new(),
             now: 0.0,
             commanded: [0; MOTORS],
+            keys: BTreeMap::new(),
             settings,
         };
+        if let Ok(keymap) = Keymap::builtin() {
+            console.use_keymap(&keymap);
+        }
         console.commanded = console.goal_counts();
         console
+    }
+
+    /// Name the keys of the keymap in use in messages.
+    pub fn use_keymap(&mut self, keymap: &Keymap) {
+        self.keys =
+            Action::ALL.iter().filter_map(|&a| keymap.keys_for(a).first().map(|k| (a, k.to_string()))).collect();
+    }
+
+    /// The key for `action`, for messages that tell the operator what to press.
+    fn key(&self, action: Action) -> &str {
+        self.keys.get(&action).map_or("unbound", String::as_str)
     }
 
     /// Add a line to the operator's message log.
@@ -192,8 +210,12 @@ impl Console {
             return Some("link lost: nothing moves until it is back and the pack is armed again".into());
         }
         match self.pack.as_ref().map(|t| t.state) {
-            Some(PackState::Fault) => Some("pack in fault: clear the fault (c), then arm (shift-a)".into()),
-            _ if !self.armed => Some("disarmed: arm the pack (shift-a) to move".into()),
+            Some(PackState::Fault) => Some(format!(
+                "pack in fault: clear the fault ({}), then arm ({})",
+                self.key(Action::ClearFault),
+                self.key(Action::Arm)
+            )),
+            _ if !self.armed => Some(format!("disarmed: arm the pack ({}) to move", self.key(Action::Arm))),
             _ => None,
         }
     }
@@ -349,7 +371,8 @@ impl Console {
     pub fn telemetry(&mut self, t: Telemetry) {
         if t.state == PackState::Fault && self.pack.as_ref().is_none_or(|p| p.state != PackState::Fault) {
             self.armed = false;
-            self.say("the pack reports a fault: see the motor table; clear it (c) once the cause is gone");
+            let key = self.key(Action::ClearFault);
+            self.say(format!("the pack reports a fault: see the motor table; clear it ({key}) once the cause is gone"));
         }
         self.link_lost = false;
         self.pack = Some(t);

@@ -375,7 +375,7 @@ fn cable_table(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, 
         let commanded = console.commanded_lengths(i);
         let measured = console.measured_lengths(i);
         let straight = crate::cables::straight_lengths(arm);
-        for (c, cable) in arm.cables.iter().enumerate() {
+        for c in 0..arm.cables.len() {
             let m = motors[c];
             let change = commanded.map_or(0.0, |l| l[c] - straight[c]);
             let limit = if change < 0.0 { -m.travel[0] } else { m.travel[1] };
