@@ -1,4 +1,5 @@
 use clap::Parser;
+use std::io::Write;
 use std::process::ExitCode;
 use tendon::cli::{Cli, run};
 
@@ -8,8 +9,10 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(error) => {
             // One line per problem, each prefixed, so a list of profile problems reads alike.
+            // Not eprintln: a terminal that hung up must not turn an error into a panic.
+            let mut stderr = std::io::stderr().lock();
             for line in format!("{error:#}").lines() {
-                eprintln!("tendon: {line}");
+                let _ = writeln!(stderr, "tendon: {line}");
             }
             ExitCode::from(1)
         }

@@ -16,6 +16,7 @@ use super::view::{Theme, draw};
 use crate::link::protocol::{Command, Message};
 use crate::link::transport::{Address, Link};
 use crate::profile::Profile;
+use anyhow::Context;
 use crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use futures_util::StreamExt;
 use std::path::PathBuf;
@@ -72,7 +73,15 @@ pub fn run(options: Options) -> anyhow::Result<()> {
 
         let mut terminal = ratatui::try_init()?;
         let result = interact(&mut terminal, &shared, &options.keymap, &options.theme, &commands).await;
-        ratatui::restore();
+        if let Err(e) = &result {
+            // However the terminal ended, the robot stops before the console goes.
+            stop(&shared, &commands, &format!("{e:#}"));
+        }
+        // Not `restore`, which prints its error: a terminal that hung up has no
+        // stderr either, and printing there would panic on the way out.
+        if let Err(e) = ratatui::try_restore() {
+            tracing::warn!(error = %e, "cannot restore the terminal");
+        }
 
         // The quick-stop that quitting queued goes out before the stream ends.
         drop(commands);
@@ -131,18 +140,15 @@ async fn interact(
                         return Ok(());
                     }
                 }
-                Some(Ok(Event::Resize(..))) => paint(terminal, shared, keymap, theme)?,
+                Some(Ok(Event::Resize(..))) => paint(terminal, shared, keymap, theme).context("cannot draw")?,
                 Some(Ok(_)) => {}
-                Some(Err(e)) => {
-                    stop(shared, commands, "the terminal failed");
-                    return Err(anyhow::anyhow!("cannot read the terminal: {e}"));
-                }
+                Some(Err(e)) => return Err(anyhow::anyhow!("cannot read the terminal: {e}")),
                 None => {
                     stop(shared, commands, "the terminal closed");
                     return Ok(());
                 }
             },
-            _ = redraw.tick() => paint(terminal, shared, keymap, theme)?,
+            _ = redraw.tick() => paint(terminal, shared, keymap, theme).context("cannot draw")?,
             _ = hangup.recv() => {
                 // The SSH session dropped or the console was told to end: stop first.
                 stop(shared, commands, "hung up or terminated");
