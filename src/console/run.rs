@@ -39,7 +39,7 @@ pub struct Options {
 }
 
 /// Redraws per second.
-const FRAME_RATE: f64 = 25.0;
+const FRAME_RATE: f64 = 20.0;
 /// The longest interval one setpoint may cover: after a stall the stream
 /// resumes at its rate limit, it does not catch up in one jump.
 const MAX_DT: f64 = 0.01;
@@ -245,13 +245,12 @@ pub async fn drive(
                     }
                 }
             }
-            frame = link.recv(Duration::from_secs(1)) => match frame {
-                Ok(Some(frame)) => match frame.message {
+            frame = link.next_frame() => match frame {
+                Ok(frame) => match frame.message {
                     Message::Telemetry(t) => lock(&shared).telemetry(*t),
                     Message::Ack { command, reply, .. } => lock(&shared).acknowledged(command, reply),
                     _ => {}
                 },
-                Ok(None) => {}
                 Err(e) => {
                     // A UDP peer that is not there yet answers with "connection refused";
                     // the loss timeout tells the operator, so only pause and go on.

@@ -189,14 +189,18 @@ impl Link {
     /// The next valid, newer frame from the pack, or `None` after `timeout`.
     /// Refused frames are counted in `stats` and skipped.
     pub async fn recv(&mut self, timeout: Duration) -> Result<Option<Frame>, LinkError> {
-        let deadline = tokio::time::Instant::now() + timeout;
+        match tokio::time::timeout(timeout, self.next_frame()).await {
+            Err(_elapsed) => Ok(None),
+            Ok(result) => result.map(Some),
+        }
+    }
+
+    /// The next valid, newer frame from the pack, however long it takes (no
+    /// timer: the console's loop, which has its own tick, waits on this 2000
+    /// times a second). Cancel-safe: a frame is taken only once it is returned.
+    pub async fn next_frame(&mut self) -> Result<Frame, LinkError> {
         loop {
-            let next = tokio::time::timeout_at(deadline, self.next_decoded()).await;
-            let decoded = match next {
-                Err(_elapsed) => return Ok(None),
-                Ok(result) => result?,
-            };
-            match decoded {
+            match self.next_decoded().await? {
                 Err(error) => self.stats.count_error(error),
                 // The console's own kinds of message are not for it: dropped before
                 // they can move the sequence on.
@@ -215,7 +219,7 @@ impl Link {
                     {
                         self.stats.record_round_trip((now - sent).as_secs_f64());
                     }
-                    return Ok(Some(frame));
+                    return Ok(frame);
                 }
             }
         }
