@@ -152,6 +152,9 @@ fn the_console_without_a_terminal_says_what_to_do() {
     let o = tendon(&["--log", log_arg, "console", "--link", "tcp://x:1"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("--link: unknown link"), "{}", stderr(&o));
+    let o = tendon(&["--log", log_arg, "console", "--timeout-ms", "0"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--timeout-ms 0: give a link timeout"), "{}", stderr(&o));
     let keymap = temp_file("bad-keys.toml", "name = \"x\"\n[bindings]\n\"space\" = \"stop\"\n\"q\" = \"fly\"\n");
     let o = tendon(&["--log", log_arg, "console", "--keymap", keymap.to_str().expect("utf-8 temp dir")]);
     assert_eq!(o.status.code(), Some(1));

@@ -124,3 +124,40 @@ fn arming_again_starts_from_where_the_motors_are() {
         );
     }
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+
+    /// Any sequence of keys (quit aside), at any pace: every setpoint stays
+    /// within every motor's travel and moves no faster than its speed limit.
+    #[test]
+    fn no_key_sequence_sends_a_setpoint_outside_the_limits(
+        keys in proptest::collection::vec((0..Action::ALL.len(), 1usize..30), 1..40)
+    ) {
+        let mut rig = Rig::armed();
+        let profile = Profile::builtin().expect("valid");
+        let mut last = rig.console.commanded;
+        for (index, pause_ms) in keys {
+            let action = Action::ALL[index];
+            if action == Action::Quit {
+                continue;
+            }
+            let was_armed = rig.console.armed;
+            rig.act(action);
+            if action == Action::Arm && !was_armed && rig.console.armed {
+                // Arming starts from where the motors are, not from the last command.
+                last = rig.measured().motors.map(|m| m.position);
+            }
+            for _ in 0..pause_ms {
+                rig.run(0.001);
+                let now = rig.console.commanded;
+                for (i, (&p, &before)) in now.iter().zip(&last).enumerate() {
+                    let Some(m) = profile.motor((i + 1) as u8) else { continue };
+                    proptest::prop_assert!(m.within_travel(m.change_mm(i64::from(p))), "motor {} beyond travel", i + 1);
+                    proptest::prop_assert!(f64::from((p - before).abs()) <= per_ms(m), "motor {} jumped {} -> {p} (limit {})", i + 1, before, per_ms(m));
+                }
+                last = now;
+            }
+        }
+    }
+}

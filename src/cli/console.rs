@@ -57,6 +57,9 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
     if !(args.rate.is_finite() && (10.0..=2000.0).contains(&args.rate)) {
         anyhow::bail!("--rate {}: give a setpoint rate from 10 to 2000 per second", args.rate);
     }
+    if !(20..=10_000).contains(&args.timeout_ms) {
+        anyhow::bail!("--timeout-ms {}: give a link timeout from 20 to 10000 ms", args.timeout_ms);
+    }
     let profile = Profile::load_or_builtin(args.profile.as_deref())?;
     let keymap = match &args.keymap {
         Some(path) => Keymap::load(path)?,

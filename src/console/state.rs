@@ -259,6 +259,10 @@ impl Console {
             Action::Arm => {
                 if self.link_lost {
                     self.say("cannot arm: the link is lost");
+                } else if self.armed {
+                    // Arming again must not re-seat the stream on the measured
+                    // positions, which lag a moving arm: that would be a jump.
+                    self.say("already armed");
                 } else {
                     // Arm where the motors are: the stream starts from the measured
                     // positions, so that nothing jumps to a stale command.

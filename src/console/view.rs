@@ -573,7 +573,8 @@ fn help_overlay(frame: &mut Frame, area: Rect, keymap: &Keymap, console: &Consol
     let height = (lines.len() as u16 + 2).min(area.height);
     let rect = Rect { x: area.x + (area.width - width) / 2, y: area.y + (area.height - height) / 2, width, height };
     frame.render_widget(Clear, rect);
-    let title = format!(" keys: {} (? closes) ", keymap.name);
+    let close = keymap.keys_for(Action::Help).first().map_or(String::new(), |k| format!(" ({k} closes)"));
+    let title = format!(" keys: {}{close} ", keymap.name);
     frame.render_widget(Paragraph::new(lines).block(block(title, true, theme)), rect);
 }
 
