@@ -151,7 +151,7 @@ impl Action {
             SpindleToggle => "spindle on / off",
             SpindleFaster => "spindle +500 rpm",
             SpindleSlower => "spindle -500 rpm",
-            NextPanel => "next panel (small screen)",
+            NextPanel => "next panel (if not all fit)",
             Help => "show / hide this help",
             Quit => "quit (stops the robot)",
         }

@@ -249,7 +249,7 @@ fn tip_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, bo
             let style = if s.reached { Style::new() } else { theme.warn() };
             lines.push(Line::styled(
                 format!(
-                    "IK      {word} {:.2e} mm {:.2e} deg, {} it, {} us",
+                    "IK      {word} {:.1e} mm {:.4} deg, {} it, {} us",
                     s.position_error,
                     deg(s.rotation_error),
                     s.iterations,
@@ -304,7 +304,8 @@ fn backbone(arm: &crate::profile::Arm, shape: &ArmShape) -> Vec<Point> {
 /// across, y up). Lines are the commanded shapes, dots the measured ones, `+` the
 /// selected arm's target.
 fn arm_views(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, boxed: bool) {
-    let title = folded_title(console, "arms: side x-z | top x-y", boxed);
+    // On a small terminal the tip panel above already says what comes next.
+    let title = " arms: side x-z | top x-y ";
     let outer = block(title, boxed, theme);
     let inner = outer.inner(area);
     frame.render_widget(outer, area);
@@ -551,7 +552,8 @@ fn help_overlay(frame: &mut Frame, area: Rect, keymap: &Keymap, console: &Consol
         })
         .collect();
     let log = console.log_path.as_deref().map_or("diagnostics: not written".into(), |p| format!("diagnostics: {p}"));
-    let width = area.width.saturating_sub(2).min(100);
+    // Full width on a small terminal, so that nothing behind shows at the edges.
+    let width = area.width.min(100);
     let usable = usize::from(area.height.saturating_sub(5));
     let columns = if entries.len() <= usable { 1 } else { 2 };
     let per_column = entries.len().div_ceil(columns);
