@@ -51,6 +51,12 @@ impl Tmux {
 impl Drop for Tmux {
     fn drop(&mut self) {
         let _ = self.run(&["kill-server"]);
+        // tmux leaves its socket file behind: tmux-UID/NAME in TMUX_TMPDIR or /tmp.
+        use std::os::unix::fs::MetadataExt;
+        if let Ok(me) = std::fs::metadata("/proc/self") {
+            let dir = std::env::var_os("TMUX_TMPDIR").map_or_else(|| PathBuf::from("/tmp"), PathBuf::from);
+            let _ = std::fs::remove_file(dir.join(format!("tmux-{}", me.uid())).join(&self.socket));
+        }
     }
 }
 
