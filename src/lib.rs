@@ -14,5 +14,6 @@ pub mod link;
 pub mod math;
 pub mod mock;
 pub mod motors;
+pub mod path;
 pub mod profile;
 pub mod shape;

@@ -9,6 +9,7 @@ mod console;
 mod fk;
 mod ik;
 mod mock;
+mod plan;
 mod report;
 
 use anyhow::Context;
@@ -42,6 +43,9 @@ pub enum Command {
     /// Run the simulated actuation pack on UDP, a serial line or a pseudo-terminal,
     /// with optional loss, delay, corruption and motor faults. Ctrl-C stops it.
     Mock(mock::MockArgs),
+    /// Plan a cut path or sequence and run its preflight (every waypoint
+    /// reachable, every limit met, the arms clear). Exit code 4: it failed.
+    Plan(plan::PlanArgs),
     /// Validate robot profiles; exits non-zero if any is refused.
     Check(check::CheckArgs),
     /// Print the robot's model at its home shape.
@@ -66,6 +70,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Ik(args)) => ik::run(&args),
         Some(Command::Mock(args)) => mock::run(&args),
         Some(Command::Check(args)) => Ok(check::run(&args)),
+        Some(Command::Plan(args)) => plan::run(&args),
         Some(Command::State { profile }) => report::print_state(profile.as_deref()),
     }
 }
