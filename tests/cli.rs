@@ -241,3 +241,43 @@ fn ik_keeps_the_grinder_out_of_the_other_arm() {
     assert_eq!(o.status.code(), Some(3), "{}", stdout(&o));
     assert!(stdout(&o).contains("NOT reached: 5.0 mm from right arm"), "{}", stdout(&o));
 }
+
+#[test]
+fn plan_passes_the_example_and_fails_a_bad_path_with_exit_code_four() {
+    let o = tendon(&["plan", "profiles/paths/sample-removal.toml"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("PASSED") && stdout(&o).contains("spindle on at 8000 rpm"), "{}", stdout(&o));
+    let o = tendon(&["plan", "profiles/paths/sample-removal.toml", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+    assert_eq!(v["passed"], true);
+    let points = v["points"].as_array().expect("points");
+    let first = &points[0];
+    for field in ["time_s", "arm", "stage", "kind", "target_mm", "tip_error_mm", "shape", "cables_mm", "counts"] {
+        assert!(!first[field].is_null(), "no {field} in {first}");
+    }
+    assert_eq!(first["shape"].as_array().map(Vec::len), Some(3));
+    assert_eq!(first["counts"].as_array().map(Vec::len), Some(9));
+    let out = std::env::temp_dir().join(format!("tendon-plan-{}.csv", std::process::id()));
+    let o = tendon(&["plan", "profiles/paths/sample-removal.toml", "--csv", out.to_str().expect("utf-8")]);
+    assert!(o.status.success());
+    let csv = std::fs::read_to_string(&out).expect("written");
+    assert_eq!(csv.lines().count(), points.len() + 1, "a header and a row per point");
+    assert!(csv.starts_with("time_s,arm,stage,kind,"));
+    let _ = std::fs::remove_file(out);
+
+    let bad = temp_file("far.csv", "-80, 0, 560\n-80, 0, 700\n");
+    let o = tendon(&["plan", bad.to_str().expect("utf-8")]);
+    assert_eq!(o.status.code(), Some(4), "{}", stdout(&o));
+    assert!(
+        stdout(&o).contains("far.csv:2: stage 1 (cut (left arm)), waypoint 2: target out of reach"),
+        "{}",
+        stdout(&o)
+    );
+    let o = tendon(&["check", bad.to_str().expect("utf-8")]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("preflight failed"), "{}", stderr(&o));
+    let broken = temp_file("broken.nc", "G0 X0 Y0 Z500\nG2 X1 Y1\n");
+    let o = tendon(&["check", broken.to_str().expect("utf-8")]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("broken.nc:2: arcs"), "{}", stderr(&o));
+}

@@ -1,7 +1,10 @@
 //! `tendon check FILE...`: validate files before they go near the robot. A file
-//! with a `[bindings]` table is a key map; anything else is read as a profile.
+//! with a `[bindings]` table is a key map; a `.csv`, G-code or TOML file with
+//! `[[stages]]` is a sequence (read, and its preflight run on the built-in
+//! profile); anything else is read as a profile.
 
 use crate::console::keymap::Keymap;
+use crate::path::{ListOptions, Planner, Sequence};
 use crate::profile::Profile;
 use clap::Args;
 use std::path::PathBuf;
@@ -9,7 +12,7 @@ use std::process::ExitCode;
 
 #[derive(Debug, Args)]
 pub struct CheckArgs {
-    /// Files to check (robot profiles, key maps).
+    /// Files to check (robot profiles, key maps, cut paths and sequences).
     #[arg(required = true, value_name = "FILE")]
     pub files: Vec<PathBuf>,
 }
@@ -25,6 +28,16 @@ pub fn run(args: &CheckArgs) -> ExitCode {
                 Err(error) => {
                     refused += 1;
                     eprintln!("{error}");
+                }
+            }
+            continue;
+        }
+        if is_sequence(path) {
+            match check_sequence(path) {
+                Ok(line) => println!("{line}"),
+                Err(problems) => {
+                    refused += 1;
+                    eprintln!("{problems}");
                 }
             }
             continue;
@@ -49,6 +62,32 @@ pub fn run(args: &CheckArgs) -> ExitCode {
     } else {
         eprintln!("tendon: {refused} of {} files refused", args.files.len());
         ExitCode::from(1)
+    }
+}
+
+/// Whether the file is a cut path or sequence (by extension, or `[[stages]]`).
+fn is_sequence(path: &std::path::Path) -> bool {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    Sequence::is_sequence_file(path, &text)
+}
+
+/// Read a sequence and run its preflight on the built-in profile.
+fn check_sequence(path: &std::path::Path) -> Result<String, String> {
+    let sequence = Sequence::load(path, &ListOptions::default()).map_err(|e| e.to_string())?;
+    let profile = Profile::builtin().map_err(|e| e.to_string())?;
+    let plan = Planner::new(&profile).plan(&sequence);
+    match plan.failures.first() {
+        Some(f) => {
+            Err(format!("{f}\n{}: the preflight failed on the built-in profile; see `tendon plan`", path.display()))
+        }
+        None => Ok(format!(
+            "{}: ok: sequence \"{}\", {} stages, {} waypoints, preflight passed on the built-in profile ({:.1} s)",
+            path.display(),
+            sequence.name,
+            sequence.stages.len(),
+            plan.waypoints,
+            plan.total_time
+        )),
     }
 }
 

@@ -184,6 +184,8 @@ impl<'a> Planner<'a> {
                 end_shapes: Vec::new(),
             },
             time: 0.0,
+            too_fast: None,
+            worst_ratio: 0.0,
         };
         for index in 0..sequence.stages.len() {
             if let Err(failure) = run.stage(index) {
@@ -204,6 +206,11 @@ struct Run<'p, 'a> {
     targets: Vec<Target>,
     plan: Plan,
     time: f64,
+    /// The stage's first cable too fast (where, which cable), and the largest
+    /// ratio of cable speed to its limit in the stage: cable speeds scale with
+    /// the feed, so feed / ratio is the feed that keeps every cable within.
+    too_fast: Option<(usize, Option<usize>, String)>,
+    worst_ratio: f64,
 }
 
 type Outcome = Result<(), Box<Failure>>;
@@ -293,6 +300,15 @@ impl Run<'_, '_> {
                     let target = Target::from_pose(&tool_pose(arm, &arm.home));
                     self.segment(index, a, *motion, *feed, target, Some(arm.home), None, &rules)?;
                 }
+                if let Some((line, waypoint, cable)) = self.too_fast.take() {
+                    let ratio = std::mem::take(&mut self.worst_ratio);
+                    let reason = format!(
+                        "{cable} at a feed of {feed} mm/s; lower the feed to {:.1} mm/s or less",
+                        (feed / ratio * 10.0).floor() / 10.0
+                    );
+                    return Err(self.fail(index, line, waypoint, reason));
+                }
+                self.worst_ratio = 0.0;
                 Ok(())
             }
         }
@@ -346,8 +362,8 @@ impl Run<'_, '_> {
         let (from, to) = (start.target.position, target.position);
         for (n, pair) in nodes.windows(2).enumerate() {
             let last = n + 2 == nodes.len();
-            let solved_waypoint = if last { waypoint.map(|w| w.0) } else { None };
-            self.sample(index, a, motion, feed, pair[0], pair[1], (from, to), solved_waypoint, line, rules)?;
+            let at = (waypoint.map(|w| w.0), last);
+            self.sample(index, a, motion, feed, pair[0], pair[1], (from, to), at, line, rules)?;
             if !last {
                 self.plan.inserted += 1;
             }
@@ -408,7 +424,7 @@ impl Run<'_, '_> {
         a: Node,
         b: Node,
         drawn: (Vec3, Vec3),
-        waypoint: Option<usize>,
+        (waypoint, reaches): (Option<usize>, bool),
         line: usize,
         rules: &Rules,
     ) -> Outcome {
@@ -438,6 +454,7 @@ impl Run<'_, '_> {
             let axis = a.target.rotation.slerp(&b.target.rotation, f) * Vec3::z();
             let cables = cable_lengths(arm, &shape);
             let solved = j == n;
+            let is_waypoint = solved && reaches;
             let error =
                 if solved { (tip - b.target.position).norm() } else { distance_to_segment(tip, drawn.0, drawn.1) };
             let fail = |s: &Self, why: String| s.fail(index, line, waypoint, why);
@@ -453,16 +470,18 @@ impl Run<'_, '_> {
                 if speed > self.plan.max_cable_speed.mm_s {
                     self.plan.max_cable_speed = CableSpeed { mm_s: speed, arm: arm_index, cable: c };
                 }
-                if speed > m.speed_limit * (1.0 + 1e-9) {
-                    let why = format!(
-                        "cable {} (motor {}) would run at {speed:.1} mm/s at a feed of {feed} mm/s, above its limit of {} mm/s; \
-                         lower the feed to {:.1} mm/s or less",
-                        c + 1,
-                        m.id,
-                        m.speed_limit,
-                        feed * m.speed_limit / speed
-                    );
-                    return Err(fail(self, why));
+                let ratio = speed / m.speed_limit;
+                if ratio > 1.0 + 1e-9 && length > 1e-9 {
+                    self.worst_ratio = self.worst_ratio.max(ratio);
+                    if self.too_fast.is_none() {
+                        let why = format!(
+                            "cable {} (motor {}) would run at {speed:.1} mm/s, above its limit of {} mm/s,",
+                            c + 1,
+                            m.id,
+                            m.speed_limit
+                        );
+                        self.too_fast = Some((line, waypoint, why));
+                    }
                 }
             }
             if let Some(keep) = rules.cut_axis {
@@ -509,7 +528,7 @@ impl Run<'_, '_> {
                 tip_axis,
                 error,
                 solved,
-                waypoint: if solved { waypoint } else { None },
+                waypoint: if is_waypoint { waypoint } else { None },
                 cables,
                 counts: to_counts(&motors, &change),
             });

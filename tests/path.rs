@@ -1,0 +1,296 @@
+//! Cut paths: the shipped case study plans and passes its preflight, and the
+//! plan is checked here against the forward kinematics, not against itself;
+//! paths that leave the workspace, outrun a cable or drive the grinder into the
+//! gripper arm fail at the right waypoint for the right reason; the refinement
+//! keeps a tight-cornered path within tolerance; CSV and G-code plan as TOML does.
+
+use std::path::Path;
+use tendon::kinematics::tool_pose;
+use tendon::math::{Vec3, deg};
+use tendon::path::plan::{CUT_AXIS_LIMIT_DEG, distance_to_segment};
+use tendon::path::{ListOptions, Motion, Plan, Planner, Sequence, SequenceError, StageKind};
+use tendon::profile::Profile;
+use tendon::shape::SECTIONS;
+
+const EXAMPLE: &str = include_str!("../profiles/paths/sample-removal.toml");
+
+fn profile() -> Profile {
+    Profile::builtin().expect("valid")
+}
+
+fn example() -> Sequence {
+    Sequence::from_toml(EXAMPLE, "sample-removal.toml").expect("the example reads")
+}
+
+fn plan(sequence: &Sequence) -> Plan {
+    Planner::new(&profile()).plan(sequence)
+}
+
+fn problems(result: Result<Sequence, SequenceError>) -> Vec<String> {
+    match result {
+        Err(SequenceError::Invalid { problems }) => problems,
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+}
+
+#[test]
+fn the_shipped_example_passes_its_preflight() {
+    let sequence = Sequence::load(Path::new("profiles/paths/sample-removal.toml"), &ListOptions::default())
+        .expect("the shipped file reads");
+    let plan = plan(&sequence);
+    assert!(plan.passed(), "{:?}", plan.failures);
+    assert_eq!(plan.waypoints, 10);
+    // Every stage appears, in order, and the actions sit between the motions.
+    let mut stages: Vec<usize> = plan.points.iter().map(|p| p.stage).collect();
+    stages.dedup();
+    let motions: Vec<usize> = sequence
+        .stages
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| matches!(s.kind, StageKind::Motion { .. }))
+        .map(|(i, _)| i)
+        .collect();
+    assert_eq!(stages, motions);
+    let times: Vec<f64> = plan.points.iter().map(|p| p.time).collect();
+    assert!(times.windows(2).all(|t| t[1] > t[0]), "time runs forward");
+    let spindle_on = plan.events.iter().find(|e| e.stage == 2).expect("spindle on").time;
+    let first_cut = plan.points.iter().find(|p| p.motion == Motion::Cut).expect("a cut").time;
+    assert!(spindle_on < first_cut);
+    // Both arms end at home.
+    let profile = profile();
+    for (arm, end) in profile.arms.iter().zip(&plan.end_shapes) {
+        assert!((end.0 - arm.home.0).norm() < 1e-12);
+    }
+}
+
+#[test]
+fn along_the_example_cut_the_tip_keeps_to_the_drawn_square_with_its_axis_normal() {
+    let sequence = example();
+    let plan = plan(&sequence);
+    let profile = profile();
+    let arm = profile.arm("left").expect("left");
+    let normal = Vec3::z();
+    // The drawn square, moved the cut depth into the plate.
+    let corners: Vec<Vec3> = match &sequence.stages[4].kind {
+        StageKind::Motion { waypoints, .. } => {
+            waypoints.iter().map(|w| w.position + normal * sequence.cut_depth).collect()
+        }
+        _ => panic!("stage 5 is the cut"),
+    };
+    let cut: Vec<_> = plan.points.iter().filter(|p| p.motion == Motion::Cut).collect();
+    assert!(cut.len() > 300, "{} points", cut.len());
+    for p in &cut {
+        // From the shape, through the forward kinematics: not the planner's own numbers.
+        let pose = tool_pose(arm, &p.shape);
+        let tip = pose.translation.vector;
+        let off = corners.windows(2).map(|s| distance_to_segment(tip, s[0], s[1])).fold(f64::INFINITY, f64::min);
+        // The plunge starts above the square's plane: measure it to the plunge line.
+        let plunge = distance_to_segment(tip, corners[0] - normal * (4.0 + sequence.cut_depth), corners[0]);
+        assert!(off.min(plunge) <= sequence.cut_tolerance + 1e-9, "{off} mm off the square at t = {}", p.time);
+        let axis = deg((pose.rotation * Vec3::z()).angle(&normal));
+        assert!(axis <= CUT_AXIS_LIMIT_DEG, "axis {axis} degrees off the normal at t = {}", p.time);
+        if p.solved {
+            let target = p.target;
+            assert!((tip - target).norm() < 1e-3, "solved point {} mm from its target", (tip - target).norm());
+        }
+    }
+    // No phase jump between neighbouring points of a section bent over 5 degrees.
+    for pair in cut.windows(2) {
+        for s in 0..SECTIONS {
+            let (a, b) = (&pair[0].shape, &pair[1].shape);
+            if deg(a.theta(s)) > 5.0 && deg(b.theta(s)) > 5.0 {
+                let jump = deg(tendon::shape::unwrap_angle(b.phi(s), a.phi(s)) - a.phi(s)).abs();
+                assert!(jump <= 10.0, "section {s} phi jumps {jump} degrees at t = {}", pair[1].time);
+            }
+        }
+    }
+}
+
+/// The example with one text replaced (which must be there).
+fn edited(from: &str, to: &str) -> Sequence {
+    assert!(EXAMPLE.contains(from), "the example has no {from:?}");
+    Sequence::from_toml(&EXAMPLE.replacen(from, to, 1), "edited.toml").expect("still reads")
+}
+
+#[test]
+fn a_path_out_of_the_workspace_fails_at_its_waypoint() {
+    let plan = plan(&edited("[-60.0, 20.0, 530.0]", "[-60.0, 20.0, 700.0]"));
+    let f = plan.failures.first().expect("it fails");
+    assert_eq!((f.stage, f.waypoint), (5, Some(3)), "{f}");
+    assert!(f.reason.contains("out of reach"), "{f}");
+    assert!(f.to_string().starts_with("edited.toml:52: stage 5 (cut (left arm)), waypoint 3:"), "{f}");
+}
+
+#[test]
+fn a_feed_too_fast_for_the_cables_fails_and_says_what_feed_would_do() {
+    let sequence = edited(
+        "feed_mm_s = 10.0\nwaypoints = [[-100.0, -20.0, 526.0]]",
+        "feed_mm_s = 400.0\nwaypoints = [[-100.0, -20.0, 526.0]]",
+    );
+    let plan = plan(&sequence);
+    let f = plan.failures.first().expect("it fails");
+    assert_eq!((f.stage, f.waypoint), (4, Some(1)), "{f}");
+    assert!(f.reason.contains("above its limit") && f.reason.contains("lower the feed to"), "{f}");
+    // The feed it names does pass.
+    let feed: f64 = f
+        .reason
+        .split("lower the feed to ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .expect("a feed");
+    assert!(feed > 10.0, "a feed above the example's own: {feed}");
+    let slower = edited(
+        "feed_mm_s = 10.0\nwaypoints = [[-100.0, -20.0, 526.0]]",
+        &format!("feed_mm_s = {feed}\nwaypoints = [[-100.0, -20.0, 526.0]]"),
+    );
+    assert!(self::plan(&slower).passed(), "{:?}", self::plan(&slower).failures);
+}
+
+#[test]
+fn driving_the_grinder_into_the_gripper_arm_fails_at_that_waypoint() {
+    let plan =
+        plan(&edited("waypoints = [[-100.0, -20.0, 526.0]]", "waypoints = [[-20.0, 0.0, 526.0], [20.0, 0.0, 526.0]]"));
+    let f = plan.failures.first().expect("it fails");
+    assert_eq!(f.stage, 4, "{f}");
+    assert!(f.reason.contains("right arm"), "{f}");
+    assert!(plan.min_clearance >= -1e-6, "nothing planned overlaps: {}", plan.min_clearance);
+}
+
+#[test]
+fn refinement_keeps_a_tight_cornered_path_within_tolerance() {
+    // A zigzag of sharp corners, 8 mm legs, with the default 1 mm tolerance
+    // tightened to a tenth of a millimetre.
+    let mut points = String::new();
+    for k in 0..8 {
+        let y = if k % 2 == 0 { -10.0 } else { 10.0 };
+        points += &format!("[{:.1}, {y:.1}, 540.0], ", -110.0 + 8.0 * f64::from(k));
+    }
+    let text = format!(
+        "name = \"zigzag\"\ntolerance_mm = 0.1\n[[stages]]\nkind = \"move\"\narm = \"left\"\nfeed_mm_s = 5.0\nwaypoints = [{points}]\n"
+    );
+    let sequence = Sequence::from_toml(&text, "zigzag.toml").expect("reads");
+    let plan = plan(&sequence);
+    assert!(plan.passed(), "{:?}", plan.failures);
+    assert!(plan.inserted > 0, "the corners needed points added");
+    let profile = profile();
+    let arm = profile.arm("left").expect("left");
+    let StageKind::Motion { waypoints, .. } = &sequence.stages[0].kind else { panic!("a motion") };
+    let drawn: Vec<Vec3> = waypoints.iter().map(|w| w.position).collect();
+    let home = tool_pose(arm, &arm.home).translation.vector;
+    let legs: Vec<(Vec3, Vec3)> =
+        std::iter::once((home, drawn[0])).chain(drawn.windows(2).map(|w| (w[0], w[1]))).collect();
+    for p in &plan.points {
+        let tip = tool_pose(arm, &p.shape).translation.vector;
+        let off = legs.iter().map(|(a, b)| distance_to_segment(tip, *a, *b)).fold(f64::INFINITY, f64::min);
+        assert!(off <= 0.1 + 1e-9, "{off} mm off the zigzag at t = {}", p.time);
+    }
+    // Without refinement the same path strays further.
+    let mut coarse = Planner::new(&profile);
+    coarse.max_depth = 0;
+    let unrefined = coarse.plan(&sequence);
+    assert!(unrefined.max_deviation > 0.1, "{}", unrefined.max_deviation);
+}
+
+#[test]
+fn csv_and_gcode_plan_exactly_as_the_equivalent_toml() {
+    let options = ListOptions { arm: "left".into(), feed: 2.0, rapid: 10.0 };
+    let toml = Sequence::from_toml(
+        r#"
+name = "square"
+[[stages]]
+kind = "move"
+arm = "left"
+feed_mm_s = 10.0
+waypoints = [[-100.0, -20.0, 535.0]]
+[[stages]]
+kind = "spindle_on"
+rpm = 6000
+[[stages]]
+kind = "cut"
+arm = "left"
+feed_mm_s = 2.0
+waypoints = [[-60.0, -20.0, 535.0], [-60.0, 20.0, 535.0], [-100.0, 20.0, 535.0]]
+[[stages]]
+kind = "spindle_off"
+"#,
+        "square.toml",
+    )
+    .expect("reads");
+    let gcode = Sequence::from_gcode(
+        "(square, from a CAM tool)\nG17 G21 G90\nG0 X-100 Y-20 Z535\nM3 S6000\nG1 X-60 F120 ; 2 mm/s\nY20\nX-100\nM5\n",
+        "square.nc",
+        &options,
+    )
+    .expect("reads");
+    let csv = Sequence::from_csv(
+        "x, y, z\n# the cut only\n-60, -20, 535\n-60, 20, 535\n-100, 20, 535\n",
+        "square.csv",
+        &options,
+    )
+    .expect("reads");
+    let same = |a: &Plan, b: &Plan| {
+        assert_eq!(a.points.len(), b.points.len());
+        for (p, q) in a.points.iter().zip(&b.points) {
+            assert_eq!(p.shape, q.shape);
+            assert!((p.time - q.time).abs() < 1e-9);
+        }
+    };
+    let from_toml = plan(&toml);
+    assert!(from_toml.passed(), "{:?}", from_toml.failures);
+    same(&from_toml, &plan(&gcode));
+    assert_eq!(plan(&gcode).events.len(), 2);
+    // The CSV is the cut alone: plan it from where the TOML's move ended.
+    let profile = profile();
+    let start = {
+        let moved = Sequence { stages: toml.stages[..1].to_vec(), ..toml.clone() };
+        plan(&moved).end_shapes
+    };
+    let cut_only = Sequence { stages: toml.stages[2..3].to_vec(), ..toml.clone() };
+    same(&Planner::new(&profile).plan_from(&cut_only, &start), &Planner::new(&profile).plan_from(&csv, &start));
+}
+
+#[test]
+fn bad_files_are_refused_with_file_line_and_what_to_do() {
+    let p = problems(Sequence::from_toml("name = \"x\"\n[[stages]]\nkind = \"grind\"\n", "a.toml"));
+    assert!(p[0].starts_with("a.toml:3:8: stage 1 / kind: unknown kind \"grind\""), "{p:?}");
+    let p = problems(Sequence::from_toml(
+        "name = \"x\"\n[[stages]]\nkind = \"cut\"\narm = \"left\"\nfeed_mm_s = -1\nwaypoints = [[1, 2]]\n",
+        "b.toml",
+    ));
+    assert!(
+        p.iter().any(|m| m.starts_with("b.toml:5:13: stage 1 / feed_mm_s: -1 mm/s must be a number above 0")),
+        "{p:?}"
+    );
+    assert!(
+        p.iter().any(|m| m.starts_with("b.toml:6:14: stage 1 / waypoints[1]: write a waypoint as [x, y, z]")),
+        "{p:?}"
+    );
+    let p = problems(Sequence::from_toml("name = \"x\"\n[[stages]]\nkind = \"dwell\"\n", "c.toml"));
+    assert!(p.iter().any(|m| m.contains("dwell needs its time")), "{p:?}");
+    let p =
+        problems(Sequence::from_toml("name = \"x\"\n[[stages]]\nkind = \"dwell\"\nseconds = 1\nrpm = 5\n", "c.toml"));
+    assert!(p.iter().any(|m| m.starts_with("c.toml:5:7: stage 1 / rpm: a dwell stage has no rpm")), "{p:?}");
+    let p = problems(Sequence::from_toml("name = \"x\"\nstages = []\nextra = 1\n", "d.toml"));
+    assert!(p[0].starts_with("d.toml:3:1: unknown field `extra`"), "{p:?}");
+    let options = ListOptions::default();
+    let p = problems(Sequence::from_csv("1, 2, 3\n4, 5\n6, 7, x\n", "e.csv", &options));
+    assert!(p[0].starts_with("e.csv:2: 2 values") && p[1].starts_with("e.csv:3:"), "{p:?}");
+    let p = problems(Sequence::from_gcode("G0 X0 Y0 Z500\nG2 X10 Y0 I5 J0\nG1 X5\nG91\n", "f.nc", &options));
+    assert!(p.iter().any(|m| m.starts_with("f.nc:2: arcs (G2, G3) are not supported")), "{p:?}");
+    assert!(p.iter().any(|m| m.starts_with("f.nc:3: G1 needs a feed")), "{p:?}");
+    assert!(p.iter().any(|m| m.starts_with("f.nc:4: relative moves (G91)")), "{p:?}");
+    let p = problems(Sequence::from_gcode("G0 X1 Y2\n", "g.nc", &options));
+    assert!(p[0].contains("the first move needs X, Y and Z"), "{p:?}");
+}
+
+#[test]
+fn an_unknown_arm_or_a_spindle_too_fast_fails_the_preflight_at_its_stage() {
+    let plan = plan(&edited("arm = \"right\"", "arm = \"middle\""));
+    let f = plan.failures.first().expect("fails");
+    assert_eq!(f.stage, 1);
+    assert!(f.reason.contains("unknown arm \"middle\"; the profile has left, right"), "{f}");
+    let plan = self::plan(&edited("rpm = 8000", "rpm = 20000"));
+    let f = plan.failures.first().expect("fails");
+    assert!(f.reason.contains("above the spindle's 12000 rpm"), "{f}");
+}
