@@ -1,5 +1,6 @@
 //! The real binary in a real pseudo-terminal (tmux): it opens the console on the
-//! built-in mock pack, arms, jogs, shows help, stops, quits cleanly; and when the
+//! built-in mock pack, arms, jogs, shows help, loads and runs the case study,
+//! stops, quits cleanly; and when the
 //! terminal goes away (an SSH session dropping) it stops the robot and exits.
 //! `.ci/run` installs tmux where it is missing.
 
@@ -111,10 +112,19 @@ fn the_console_arms_jogs_stops_and_quits_cleanly() {
     }
     tmux.keys(&["?"]);
     tmux.wait_for("keys: default");
-    tmux.keys(&["?", "Tab", "Tab"]);
+    tmux.keys(&["?", "Tab", "Tab", "Tab"]);
     tmux.wait_for("motors (counts)");
+    // Load the case study through the file prompt, run it, and stop it.
+    tmux.keys(&["p"]);
+    tmux.wait_for("load a sequence");
+    tmux.run(&["send-keys", "-t", "console", "-l", "profiles/paths/sample-removal.toml"]);
+    tmux.keys(&["Enter"]);
+    tmux.wait_for("preflight passed");
+    tmux.keys(&["r"]);
+    tmux.wait_for("sequence RUNNING");
     tmux.keys(&["Space"]);
     tmux.wait_for("STOP: every motor quick-stopped");
+    tmux.wait_for("sequence HALTED");
     tmux.keys(&["q"]);
     wait_for_file(&status, "exit=0");
     let diagnostics = wait_for_file(&log, "console stopped");

@@ -178,3 +178,32 @@ fn cable_panel_snapshot() {
     rig.console.panel = Panel::Cables;
     insta::assert_snapshot!("cables_80x24", screen(&mut rig, 80, 24).join("\n"));
 }
+
+#[test]
+fn a_running_sequence_shows_its_stage_progress_and_tracking() {
+    let mut rig = Rig::armed();
+    let text = include_str!("../profiles/paths/sample-removal.toml");
+    let sequence = tendon::path::Sequence::from_toml(text, "sample-removal.toml").expect("reads");
+    let start = rig.console.start_shapes();
+    let plan = tendon::path::Planner::new(&rig.console.profile).plan_from(&sequence, &start);
+    rig.console.loaded("profiles/paths/sample-removal.toml".into(), Ok((sequence, plan)), start);
+    rig.act(Action::RunPause);
+    for _ in 0..100 {
+        rig.run(0.05);
+        rig.console.refresh_measured();
+    }
+    let big = screen(&mut rig, 200, 60);
+    assert!(line_with(&big, "sequence RUNNING").starts_with("[* ARMED]"));
+    line_with(&big, "preflight passed: 10 waypoints");
+    assert!(line_with(&big, "stage    ").contains("of 11: approach (right arm)"), "{}", big.join("\n"));
+    line_with(&big, "measured vs planned tip: now");
+    rig.console.panel = Panel::Sequence;
+    let small = screen(&mut rig, 80, 24);
+    line_with(&small, "sequence (next: cables)");
+    line_with(&small, "r run/pause");
+    // The file prompt.
+    rig.act(Action::RunPause);
+    rig.act(Action::LoadPath);
+    let prompt = screen(&mut rig, 80, 24);
+    assert!(line_with(&prompt, "load a sequence").contains("space cancels and stops"));
+}

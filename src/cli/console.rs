@@ -24,6 +24,9 @@ pub struct ConsoleArgs {
     /// Key map (TOML); default: the built-in keymaps/default.toml.
     #[arg(long, value_name = "FILE")]
     pub keymap: Option<PathBuf>,
+    /// A cut path or sequence to load (TOML, CSV or G-code); `p` in the console loads one too.
+    #[arg(long, value_name = "FILE")]
+    pub path: Option<PathBuf>,
     /// No colours (also when the NO_COLOR environment variable is set).
     #[arg(long)]
     pub no_color: bool,
@@ -38,7 +41,15 @@ pub struct ConsoleArgs {
 impl Default for ConsoleArgs {
     /// What `tendon` with no command runs: the built-in mock pack, profile and keys.
     fn default() -> Self {
-        ConsoleArgs { link: None, profile: None, keymap: None, no_color: false, rate: 1000.0, timeout_ms: 250 }
+        ConsoleArgs {
+            link: None,
+            profile: None,
+            keymap: None,
+            path: None,
+            no_color: false,
+            rate: 1000.0,
+            timeout_ms: 250,
+        }
     }
 }
 
@@ -65,6 +76,10 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
         Some(path) => Keymap::load(path)?,
         None => Keymap::builtin().context("the built-in key map")?,
     };
+    if let Some(path) = &args.path {
+        // Read it now, so that a mistake prints before the terminal is taken over.
+        crate::path::Sequence::load(path, &crate::path::ListOptions::default())?;
+    }
     if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
         anyhow::bail!(
             "the console needs a terminal; run it in one (over SSH: ssh -t HOST tendon), \
@@ -79,6 +94,7 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
         log_path: log.map(Path::to_path_buf),
         rate_hz: args.rate,
         link_timeout: Duration::from_millis(args.timeout_ms),
+        sequence: args.path.clone(),
     })?;
     Ok(ExitCode::SUCCESS)
 }

@@ -6,5 +6,6 @@
 pub mod action;
 pub mod keymap;
 pub mod run;
+pub mod sequence;
 pub mod state;
 pub mod view;

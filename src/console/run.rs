@@ -11,15 +11,16 @@
 
 use super::action::Action;
 use super::keymap::Keymap;
-use super::state::{Console, Effect};
+use super::state::{Console, Effect, PromptKey};
 use super::view::{Theme, draw};
 use crate::link::protocol::{Command, Message};
 use crate::link::transport::{Address, Link};
+use crate::path::{ListOptions, Planner, Sequence};
 use crate::profile::Profile;
 use anyhow::Context;
 use crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use futures_util::StreamExt;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
@@ -36,6 +37,8 @@ pub struct Options {
     pub rate_hz: f64,
     /// No telemetry for this long and the link counts as lost.
     pub link_timeout: Duration,
+    /// A sequence to load at the start.
+    pub sequence: Option<PathBuf>,
 }
 
 /// Redraws per second.
@@ -66,6 +69,9 @@ pub fn run(options: Options) -> anyhow::Result<()> {
         };
         console.log_path = options.log_path.as_ref().map(|p| p.display().to_string());
         let shared: Shared = Arc::new(Mutex::new(console));
+        if let Some(path) = &options.sequence {
+            load(&shared, path);
+        }
         let (commands, outgoing) = mpsc::unbounded_channel();
         let period = Duration::from_secs_f64(1.0 / options.rate_hz);
         let stream = tokio::spawn(drive(link, shared.clone(), outgoing, period, options.link_timeout));
@@ -105,20 +111,58 @@ pub fn key_action(keymap: &Keymap, key: &KeyEvent) -> Option<Action> {
 }
 
 /// Apply one key to the state and queue what it sends; true when it quits.
+/// While the file prompt is open, keys are its text, but the stop key still
+/// stops (and closes the prompt) and ctrl-c still quits.
 pub fn press(shared: &Shared, keymap: &Keymap, key: &KeyEvent, commands: &mpsc::UnboundedSender<Message>) -> bool {
-    let Some(action) = key_action(keymap, key) else { return false };
-    let effects = lock(shared).act(action);
-    tracing::debug!(action = action.name(), "key");
+    if key.kind == KeyEventKind::Release {
+        return false;
+    }
+    let action = key_action(keymap, key);
+    let prompting = lock(shared).prompt.is_some();
+    let effects = if prompting && !matches!(action, Some(Action::Stop | Action::Quit)) {
+        let edit = match key.code {
+            KeyCode::Enter => Some(PromptKey::Enter),
+            KeyCode::Backspace => Some(PromptKey::Backspace),
+            KeyCode::Char(c) if !key.modifiers.contains(KeyModifiers::CONTROL) => Some(PromptKey::Char(c)),
+            _ => None,
+        };
+        match edit {
+            Some(edit) => lock(shared).prompt_key(edit),
+            None => return false,
+        }
+    } else {
+        let Some(action) = action else { return false };
+        tracing::debug!(action = action.name(), "key");
+        lock(shared).act(action)
+    };
     let mut quit = false;
     for effect in effects {
         match effect {
             Effect::Send(message) => {
                 let _ = commands.send(message);
             }
+            Effect::Load(path) => load(shared, &path),
             Effect::Quit => quit = true,
         }
     }
     quit
+}
+
+/// Read and plan a sequence file, outside the lock (planning a long path takes
+/// a while, and the stream must not wait for it), and hand it to the console.
+pub fn load(shared: &Shared, path: &Path) {
+    let (profile, start) = {
+        let console = lock(shared);
+        (console.profile.clone(), console.start_shapes())
+    };
+    let result = Sequence::load(path, &ListOptions::default())
+        .map(|sequence| {
+            let plan = Planner::new(&profile).plan_from(&sequence, &start);
+            (sequence, plan)
+        })
+        .map_err(|e| e.to_string().replace('\n', "; "));
+    tracing::info!(path = %path.display(), ok = result.is_ok(), "sequence loaded");
+    lock(shared).loaded(path.display().to_string(), result, start);
 }
 
 async fn interact(

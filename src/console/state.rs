@@ -5,6 +5,7 @@
 
 use super::action::Action;
 use super::keymap::Keymap;
+use super::sequence::{OVERRIDES, RESUME_TOLERANCE, RunState, SequenceRun};
 use crate::cables::{CableLengths, cable_lengths, shape_from_lengths, straight_lengths};
 use crate::ik::{Mode, Request, Settings, Target, solve};
 use crate::kinematics::tool_pose;
@@ -12,6 +13,7 @@ use crate::link::protocol::{Command, MOTION_ENABLED, MOTORS, Message, PackState,
 use crate::link::stats::LinkStats;
 use crate::math::{Rotation, Vec3, rad};
 use crate::motors::arm_motors;
+use crate::path::{Act, Plan, Sequence};
 use crate::profile::{Profile, Tool};
 use crate::shape::{ArmShape, CABLES, SECTIONS, unwrap_angle};
 use std::collections::{BTreeMap, VecDeque};
@@ -32,17 +34,19 @@ pub enum JogFrame {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Panel {
     Overview,
+    Sequence,
     Cables,
     Motors,
     Link,
 }
 
 impl Panel {
-    pub const ALL: [Panel; 4] = [Panel::Overview, Panel::Cables, Panel::Motors, Panel::Link];
+    pub const ALL: [Panel; 5] = [Panel::Overview, Panel::Sequence, Panel::Cables, Panel::Motors, Panel::Link];
 
     pub fn name(self) -> &'static str {
         match self {
             Panel::Overview => "overview",
+            Panel::Sequence => "sequence",
             Panel::Cables => "cables",
             Panel::Motors => "motors",
             Panel::Link => "link and log",
@@ -104,7 +108,18 @@ pub struct LinkView {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Effect {
     Send(Message),
+    /// Read this sequence file and plan it (`Console::loaded` takes the answer).
+    Load(std::path::PathBuf),
     Quit,
+}
+
+/// What a key does while the file prompt is open.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PromptKey {
+    Char(char),
+    Backspace,
+    Enter,
+    Cancel,
 }
 
 #[derive(Debug, Clone)]
@@ -134,6 +149,10 @@ pub struct Console {
     pub commanded: [i32; MOTORS],
     /// The first key bound to each action, for messages.
     keys: BTreeMap<Action, String>,
+    /// The loaded sequence and its run.
+    pub sequence: Option<SequenceRun>,
+    /// The file prompt's text, while it is open.
+    pub prompt: Option<String>,
     settings: Settings,
 }
 
@@ -176,6 +195,8 @@ impl Console {
             now: 0.0,
             commanded: [0; MOTORS],
             keys: BTreeMap::new(),
+            sequence: None,
+            prompt: None,
             settings,
         };
         if let Ok(keymap) = Keymap::builtin() {
@@ -192,7 +213,7 @@ impl Console {
     }
 
     /// The key for `action`, for messages that tell the operator what to press.
-    fn key(&self, action: Action) -> &str {
+    pub fn key(&self, action: Action) -> &str {
         self.keys.get(&action).map_or("unbound", String::as_str)
     }
 
@@ -225,6 +246,8 @@ impl Console {
         let command = |c: Command| Effect::Send(Message::command(c, 0));
         match action {
             Action::Stop => {
+                self.halt("stopped");
+                self.prompt = None;
                 self.armed = false;
                 self.spindle_on = false;
                 self.say("STOP: every motor quick-stopped, the console disarmed");
@@ -236,6 +259,33 @@ impl Console {
             }
             Action::Help => self.help = !self.help,
             Action::NextPanel => self.panel = self.panel.next(),
+            Action::LoadPath => {
+                if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running) {
+                    self.say("refused: a sequence is running; pause or abort it first");
+                } else {
+                    self.prompt = Some(String::new());
+                }
+            }
+            Action::SpeedOverride => {
+                if let Some(run) = &mut self.sequence {
+                    run.speed = (run.speed + 1) % OVERRIDES.len();
+                    let percent = run.override_percent();
+                    self.say(format!("speed override {percent}%"));
+                }
+            }
+            Action::Abort => {
+                if let Some(run) = &mut self.sequence
+                    && matches!(run.state, RunState::Running | RunState::Paused { .. })
+                {
+                    run.state = RunState::Aborted;
+                    run.stop_at = None;
+                    // The arms stay where they are and are jogged from there.
+                    for (arm, state) in self.profile.arms.iter().zip(&mut self.arms) {
+                        state.target = Target::from_pose(&tool_pose(arm, &state.shape));
+                    }
+                    self.say("sequence aborted: the arms hold where they are, under manual jog");
+                }
+            }
             Action::SelectLeft | Action::SelectRight => {
                 let name = if action == Action::SelectLeft { "left" } else { "right" };
                 if let Some(i) = self.profile.arms.iter().position(|a| a.name == name) {
@@ -294,7 +344,18 @@ impl Console {
                     self.say(format!("refused: {reason}"));
                     return Vec::new();
                 }
+                let running = self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running);
+                let sequence_key = matches!(action, Action::RunPause | Action::StepForward | Action::StepBack);
+                if running && !sequence_key {
+                    self.say(format!(
+                        "refused: a sequence is running; pause ({}) or abort ({}) first",
+                        self.key(Action::RunPause),
+                        self.key(Action::Abort)
+                    ));
+                    return Vec::new();
+                }
                 match action {
+                    Action::RunPause | Action::StepForward | Action::StepBack => self.run_key(action),
                     Action::Home => self.home(),
                     Action::GripperOpen => self.gripper_closed = false,
                     Action::GripperClose => self.gripper_closed = true,
@@ -371,9 +432,194 @@ impl Console {
         }
     }
 
+    /// A key of the file prompt.
+    pub fn prompt_key(&mut self, key: PromptKey) -> Vec<Effect> {
+        let Some(text) = &mut self.prompt else { return Vec::new() };
+        match key {
+            PromptKey::Char(c) => text.push(c),
+            PromptKey::Backspace => {
+                text.pop();
+            }
+            PromptKey::Cancel => self.prompt = None,
+            PromptKey::Enter => {
+                let path = text.trim().to_string();
+                self.prompt = None;
+                if !path.is_empty() {
+                    return vec![Effect::Load(path.into())];
+                }
+            }
+        }
+        Vec::new()
+    }
+
+    /// The shapes a sequence loaded now would start from.
+    pub fn start_shapes(&self) -> Vec<ArmShape> {
+        self.arms.iter().map(|a| a.shape).collect()
+    }
+
+    /// A sequence read and planned (from `start`), or why it could not be.
+    pub fn loaded(&mut self, path: String, result: Result<(Sequence, Plan), String>, start: Vec<ArmShape>) {
+        match result {
+            Err(why) => self.say(format!("cannot load {path}: {why}")),
+            Ok((sequence, plan)) => {
+                match plan.failures.first() {
+                    Some(f) => self.say(format!("preflight FAILED, the sequence will not run: {f}")),
+                    None => self.say(format!(
+                        "loaded {path}: preflight passed, {} waypoints, {:.1} s; press {} to run, {} to step",
+                        plan.waypoints,
+                        plan.total_time,
+                        self.key(Action::RunPause),
+                        self.key(Action::StepForward)
+                    )),
+                }
+                self.sequence = Some(SequenceRun::new(path, sequence, plan, start));
+            }
+        }
+    }
+
+    /// Run, pause, resume, or step the loaded sequence.
+    fn run_key(&mut self, action: Action) {
+        let key = self.key(Action::LoadPath).to_string();
+        let Some(run) = &self.sequence else {
+            self.say(format!("no sequence loaded: press {key} to load one"));
+            return;
+        };
+        if let Some(f) = run.plan.failures.first() {
+            let why = format!("refused: the preflight failed ({f}); fix the file and load it again");
+            self.say(why);
+            return;
+        }
+        let state = run.state.clone();
+        if action == Action::RunPause && state == RunState::Running {
+            if let Some(run) = &mut self.sequence {
+                run.state = RunState::Paused { halted: None };
+            }
+            self.say("sequence paused");
+            return;
+        }
+        match state {
+            RunState::Finished | RunState::Aborted => {
+                self.say(format!("the sequence has ended; load it again ({key}) to run it again"));
+                return;
+            }
+            RunState::Ready => {
+                // The plan starts where the arms were when it was loaded.
+                let moved = run.start.iter().zip(&self.arms).any(|(s, a)| (s.0 - a.shape.0).amax() > 1e-9);
+                if moved {
+                    self.say(format!(
+                        "refused: the arms have moved since the sequence was planned; load it again ({key})"
+                    ));
+                    return;
+                }
+            }
+            _ => {
+                // Resuming: the arm must be where the plan has it.
+                if let Some(why) = self.off_plan() {
+                    self.say(format!("refused: {why}; step back, or abort and jog it there"));
+                    return;
+                }
+            }
+        }
+        let profile = &self.profile;
+        let Some(run) = &mut self.sequence else { return };
+        match action {
+            Action::StepForward => {
+                let next = run.solved_times().find(|&t| t > run.clock + 1e-9);
+                run.direction = 1.0;
+                run.stop_at = next;
+            }
+            Action::StepBack => {
+                let previous = run.solved_times().filter(|&t| t < run.clock - 1e-9).last().unwrap_or(0.0);
+                run.direction = -1.0;
+                run.stop_at = Some(previous);
+            }
+            _ => {
+                run.direction = 1.0;
+                run.stop_at = None;
+            }
+        }
+        run.state = RunState::Running;
+        let stage = run.place(profile, run.clock).map_or(0, |p| p.stage + 1);
+        let total = run.sequence.stages.len();
+        self.say(format!("sequence running from stage {stage} of {total}"));
+    }
+
+    /// Why the arm the plan moves next is not where the plan has it, if it is not.
+    fn off_plan(&self) -> Option<String> {
+        let run = self.sequence.as_ref()?;
+        let place = run.place(&self.profile, run.clock)?;
+        let arm = &self.profile.arms[place.arm];
+        let (shape, _) = self.arms[place.arm].measured?;
+        let off = (tool_pose(arm, &shape).translation.vector - place.target.position).norm();
+        (off > RESUME_TOLERANCE).then(|| {
+            format!("the {} arm is {off:.1} mm from where the plan has it (at most {RESUME_TOLERANCE} mm)", arm.name)
+        })
+    }
+
+    /// Halt a running sequence, saying why.
+    fn halt(&mut self, why: &str) {
+        if let Some(run) = &mut self.sequence
+            && run.state == RunState::Running
+        {
+            run.state = RunState::Paused { halted: Some(why.to_string()) };
+            run.stop_at = None;
+            let stage = run.place(&self.profile, run.clock).map_or(0, |p| p.stage + 1);
+            self.say(format!(
+                "sequence halted at stage {stage}: {why}; resuming checks the arm is where the plan expects"
+            ));
+        }
+    }
+
+    /// Advance a running sequence by `dt` of the stream, moving the arm it
+    /// drives and doing its actions.
+    fn follow_sequence(&mut self, dt: f64) {
+        let Some(run) = &mut self.sequence else { return };
+        if run.state != RunState::Running {
+            return;
+        }
+        let scaled = dt * f64::from(run.override_percent()) / 100.0;
+        let before = run.place(&self.profile, run.clock).map_or(0, |p| p.point);
+        let acts = run.advance(scaled);
+        let place = run.place(&self.profile, run.clock);
+        let finished = run.state == RunState::Finished;
+        if let Some(place) = place {
+            // Points passed within this tick end where the plan ends them (an arm
+            // whose stage ended mid-tick reaches its last point exactly).
+            for p in run.plan.points.get(before..place.point).unwrap_or(&[]) {
+                let arm = &self.profile.arms[p.arm];
+                self.arms[p.arm].accept(p.shape, Target::from_pose(&tool_pose(arm, &p.shape)));
+            }
+            let last = if finished { run.plan.points.last() } else { None };
+            match last {
+                Some(p) => {
+                    let arm = &self.profile.arms[p.arm];
+                    self.arms[p.arm].accept(p.shape, Target::from_pose(&tool_pose(arm, &p.shape)));
+                }
+                None => self.arms[place.arm].accept(place.shape, place.target),
+            }
+        }
+        for act in acts {
+            match act {
+                Act::GripperOpen => self.gripper_closed = false,
+                Act::GripperClose => self.gripper_closed = true,
+                Act::SpindleOn { rpm } => {
+                    self.spindle_on = true;
+                    self.spindle_rpm = rpm;
+                }
+                Act::SpindleOff => self.spindle_on = false,
+                Act::Dwell { .. } => {}
+            }
+            self.say(format!("sequence: {}", act.describe()));
+        }
+        if finished {
+            self.say("sequence finished");
+        }
+    }
+
     /// New telemetry from the pack.
     pub fn telemetry(&mut self, t: Telemetry) {
         if t.state == PackState::Fault && self.pack.as_ref().is_none_or(|p| p.state != PackState::Fault) {
+            self.halt("the pack reports a fault");
             self.armed = false;
             let key = self.key(Action::ClearFault);
             self.say(format!("the pack reports a fault: see the motor table; clear it ({key}) once the cause is gone"));
@@ -390,6 +636,15 @@ impl Console {
             let state = &mut self.arms[i];
             let guess = state.measured.map_or(state.shape, |(shape, _)| shape);
             state.measured = Some(shape_from_lengths(arm, &lengths, &guess));
+        }
+        if let Some(run) = &mut self.sequence
+            && run.state == RunState::Running
+        {
+            for (i, state) in self.arms.iter().enumerate() {
+                if let Some((shape, _)) = state.measured {
+                    run.track(&self.profile, i, &shape);
+                }
+            }
         }
     }
 
@@ -440,6 +695,7 @@ impl Console {
     }
 
     pub fn lost(&mut self) {
+        self.halt("the link is lost");
         if !self.link_lost {
             self.say("link lost: the console has disarmed; the pack's watchdog stops the motors");
         }
@@ -475,6 +731,12 @@ impl Console {
     pub fn setpoint(&mut self, dt: f64) -> Setpoint {
         self.now += dt;
         let moving = self.blocked().is_none();
+        if !moving {
+            let why = self.blocked().unwrap_or_default();
+            self.halt(&why);
+        } else {
+            self.follow_sequence(dt);
+        }
         if moving {
             let goal = self.goal_counts();
             for (i, position) in self.commanded.iter_mut().enumerate() {

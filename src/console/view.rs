@@ -114,7 +114,9 @@ pub fn draw(frame: &mut Frame, console: &Console, keymap: &Keymap, theme: &Theme
             Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(middle);
         cable_table(frame, cables, console, theme, true);
         motor_table(frame, motors, console, theme, true);
-        log_panel(frame, bottom, console, theme, true);
+        let [sequence, log] = Layout::horizontal([Constraint::Length(64), Constraint::Min(0)]).areas(bottom);
+        sequence_panel(frame, sequence, console, theme, true);
+        log_panel(frame, log, console, theme, true);
     } else {
         match console.panel {
             Panel::Overview => {
@@ -126,6 +128,7 @@ pub fn draw(frame: &mut Frame, console: &Console, keymap: &Keymap, theme: &Theme
                 tip_panel(frame, tip, console, theme, false);
                 arm_views(frame, views, console, theme, false);
             }
+            Panel::Sequence => sequence_panel(frame, body, console, theme, false),
             Panel::Cables => cable_table(frame, body, console, theme, false),
             Panel::Motors => motor_table(frame, body, console, theme, false),
             Panel::Link => {
@@ -135,9 +138,103 @@ pub fn draw(frame: &mut Frame, console: &Console, keymap: &Keymap, theme: &Theme
             }
         }
     }
+    if let Some(text) = &console.prompt {
+        prompt_line(frame, area, text, keymap, theme);
+    }
     if console.help {
         help_overlay(frame, area, keymap, console, theme);
     }
+}
+
+/// The file prompt, over the bottom of the screen.
+fn prompt_line(frame: &mut Frame, area: Rect, text: &str, keymap: &Keymap, theme: &Theme) {
+    let stop = keymap.keys_for(Action::Stop).first().map_or("stop".to_string(), |k| k.to_string());
+    let rect =
+        Rect { x: area.x, y: area.y + area.height.saturating_sub(3), width: area.width, height: 3.min(area.height) };
+    frame.render_widget(Clear, rect);
+    let title = format!(" load a sequence (TOML, CSV, G-code): enter loads, {stop} cancels and stops ");
+    let line = Line::from(vec![Span::raw(format!("file: {text}")), Span::styled("_", theme.title())]);
+    frame.render_widget(Paragraph::new(line).block(block(title, true, theme)), rect);
+}
+
+fn sequence_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, boxed: bool) {
+    let title = folded_title(console, "sequence", boxed);
+    let key = |a: Action| console.key(a);
+    let Some(run) = &console.sequence else {
+        let lines = vec![
+            Line::raw(format!("no sequence loaded: {} loads one (or start with --path FILE)", key(Action::LoadPath))),
+            Line::styled("e.g. profiles/paths/sample-removal.toml", theme.dim()),
+        ];
+        frame.render_widget(Paragraph::new(lines).block(block(title, boxed, theme)), area);
+        return;
+    };
+    let plan = &run.plan;
+    let mut lines = vec![Line::raw(format!("file     {}", run.path))];
+    match plan.failures.first() {
+        Some(f) => {
+            lines.push(Line::styled("preflight FAILED: it will not run", theme.fault()));
+            lines.push(Line::styled(format!("  {f}"), theme.warn()));
+        }
+        None => lines.push(Line::styled(
+            format!(
+                "preflight passed: {} waypoints (+{} added), cut within {:.3} mm",
+                plan.waypoints, plan.inserted, plan.max_cut_deviation
+            ),
+            theme.good(),
+        )),
+    }
+    let fraction = if plan.total_time > 0.0 { run.clock / plan.total_time } else { 0.0 };
+    let state_style = match run.state {
+        super::sequence::RunState::Running => theme.good().add_modifier(Modifier::BOLD),
+        super::sequence::RunState::Paused { halted: Some(_) } => theme.fault(),
+        _ => theme.title(),
+    };
+    lines.push(Line::from(vec![
+        Span::raw("state    "),
+        Span::styled(run.state.name(), state_style),
+        Span::raw(format!(
+            "  speed {}%  {:.1} / {:.1} s {} {:3.0}%",
+            run.override_percent(),
+            run.clock,
+            plan.total_time,
+            gauge(fraction, 10),
+            100.0 * fraction
+        )),
+    ]));
+    if let super::sequence::RunState::Paused { halted: Some(why) } = &run.state {
+        lines.push(Line::styled(format!("halted   {why}"), theme.fault()));
+    }
+    if let Some(place) = run.place(&console.profile, run.clock) {
+        let stage = &run.sequence.stages[place.stage];
+        lines.push(Line::raw(format!(
+            "stage    {} of {}: {}   point {} of {}",
+            place.stage + 1,
+            run.sequence.stages.len(),
+            stage.name(),
+            place.point + 1,
+            plan.points.len()
+        )));
+    }
+    let t = &run.tracking;
+    lines.push(Line::raw(format!(
+        "measured vs planned tip: now {:.2} mm, mean {:.2}, max {:.2}",
+        t.last,
+        t.mean(),
+        t.max
+    )));
+    lines.push(Line::styled(
+        format!(
+            "{} run/pause  {} step  {} back  {} abort  {} speed  {} load",
+            key(Action::RunPause),
+            key(Action::StepForward),
+            key(Action::StepBack),
+            key(Action::Abort),
+            key(Action::SpeedOverride),
+            key(Action::LoadPath)
+        ),
+        theme.dim(),
+    ));
+    frame.render_widget(Paragraph::new(lines).block(block(title, boxed, theme)), area);
 }
 
 /// A panel's frame: boxed when there is room, a titled rule when there is not.
@@ -182,6 +279,15 @@ fn status_line<'a>(console: &'a Console, theme: &Theme) -> Paragraph<'a> {
         Span::styled(format!("{} arm", arm.name), Style::new().fg(theme.arm(console.selected)).bold()),
         Span::raw(format!(" ({}) | {} | {frame} | step {mm} mm {degrees} deg", arm.tool.name(), state.mode.name())),
     ]);
+    let line = match &console.sequence {
+        Some(run) => {
+            let mut line = line;
+            line.push_span(Span::raw(" | sequence "));
+            line.push_span(Span::styled(run.state.name(), theme.title()));
+            line
+        }
+        None => line,
+    };
     Paragraph::new(line)
 }
 

@@ -1,0 +1,202 @@
+//! A loaded sequence in the console: its plan, where the run is on it, and
+//! how closely the measured tip follows the planned one (the seed's Fig. 16b).
+//! Pure: the console's setpoint stream advances it, and nothing here does I/O.
+
+use crate::ik::Target;
+use crate::kinematics::tool_pose;
+use crate::math::Vec3;
+use crate::path::plan::lerp;
+use crate::path::{Act, Plan, Sequence};
+use crate::profile::Profile;
+use crate::shape::ArmShape;
+
+/// Speed overrides, percent of each stage's feed.
+pub const OVERRIDES: [u32; 3] = [25, 50, 100];
+/// How far (mm) the measured tip may be from the plan when a run resumes.
+pub const RESUME_TOLERANCE: f64 = 1.0;
+/// Measured tip samples kept for drawing.
+const TRAIL: usize = 4000;
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunState {
+    /// Loaded, not started.
+    Ready,
+    Running,
+    /// Paused by the operator, or halted (with why) by a stop, a fault or a lost link.
+    Paused {
+        halted: Option<String>,
+    },
+    Finished,
+    Aborted,
+}
+
+impl RunState {
+    pub fn name(&self) -> &'static str {
+        match self {
+            RunState::Ready => "READY",
+            RunState::Running => "RUNNING",
+            RunState::Paused { halted: None } => "PAUSED",
+            RunState::Paused { halted: Some(_) } => "HALTED",
+            RunState::Finished => "FINISHED",
+            RunState::Aborted => "ABORTED",
+        }
+    }
+}
+
+/// Planned against measured tip of the moving arm.
+#[derive(Debug, Clone, Default)]
+pub struct Tracking {
+    pub count: usize,
+    pub sum: f64,
+    pub max: f64,
+    pub last: f64,
+    /// (arm, measured tip), newest last.
+    pub trail: Vec<(usize, Vec3)>,
+}
+
+impl Tracking {
+    pub fn mean(&self) -> f64 {
+        if self.count == 0 { 0.0 } else { self.sum / self.count as f64 }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct SequenceRun {
+    pub path: String,
+    pub sequence: Sequence,
+    pub plan: Plan,
+    /// The shapes the plan starts from.
+    pub start: Vec<ArmShape>,
+    /// Seconds into the plan.
+    pub clock: f64,
+    pub state: RunState,
+    /// +1 forwards, -1 back (stepping back).
+    pub direction: f64,
+    /// Pause when the clock reaches this (stepping).
+    pub stop_at: Option<f64>,
+    /// Index into `OVERRIDES`.
+    pub speed: usize,
+    /// Events already done.
+    pub next_event: usize,
+    pub tracking: Tracking,
+}
+
+/// Where the plan has an arm at one moment.
+#[derive(Debug, Clone, Copy)]
+pub struct Place {
+    pub arm: usize,
+    pub stage: usize,
+    /// Index of the plan point the arm is moving towards.
+    pub point: usize,
+    pub shape: ArmShape,
+    pub target: Target,
+}
+
+impl SequenceRun {
+    pub fn new(path: String, sequence: Sequence, plan: Plan, start: Vec<ArmShape>) -> Self {
+        SequenceRun {
+            path,
+            sequence,
+            plan,
+            start,
+            clock: 0.0,
+            state: RunState::Ready,
+            direction: 1.0,
+            stop_at: None,
+            speed: OVERRIDES.len() - 1,
+            next_event: 0,
+            tracking: Tracking::default(),
+        }
+    }
+
+    pub fn override_percent(&self) -> u32 {
+        OVERRIDES[self.speed]
+    }
+
+    /// The plan's place at `time`: between two points of one arm, by time.
+    pub fn place(&self, profile: &Profile, time: f64) -> Option<Place> {
+        let points = &self.plan.points;
+        if points.is_empty() {
+            return None;
+        }
+        // The first point at or after `time`.
+        let i = points.partition_point(|p| p.time < time).min(points.len() - 1);
+        let p = &points[i];
+        // Its predecessor on the same arm, or where that arm started.
+        let before = points[..i].iter().rev().find(|q| q.arm == p.arm);
+        let (t0, s0) = match before {
+            Some(q) => (q.time, q.shape),
+            None => {
+                // The arm's first motion starts when the previous point (of any arm) ended.
+                let t0 = if i > 0 { points[i - 1].time } else { 0.0 };
+                (t0, self.start[p.arm])
+            }
+        };
+        let f = if p.time > t0 { ((time - t0) / (p.time - t0)).clamp(0.0, 1.0) } else { 1.0 };
+        let shape = lerp(&s0, &p.shape, f);
+        let arm = profile.arms.get(p.arm)?;
+        Some(Place { arm: p.arm, stage: p.stage, point: i, shape, target: Target::from_pose(&tool_pose(arm, &shape)) })
+    }
+
+    /// Times of the solved points (waypoints of the file and those added), ascending.
+    pub fn solved_times(&self) -> impl Iterator<Item = f64> + '_ {
+        self.plan.points.iter().filter(|p| p.solved).map(|p| p.time)
+    }
+
+    /// Move the clock by `dt` (already scaled by the override) in the run's
+    /// direction, stopping at `stop_at` and the ends. Returns the actions whose
+    /// time was passed going forwards.
+    pub fn advance(&mut self, dt: f64) -> Vec<Act> {
+        let end = self.plan.total_time;
+        let mut next = self.clock + self.direction * dt;
+        let mut arrived = false;
+        if let Some(stop) = self.stop_at
+            && (self.direction > 0.0 && next >= stop || self.direction < 0.0 && next <= stop)
+        {
+            next = stop;
+            arrived = true;
+        }
+        next = next.clamp(0.0, end);
+        let mut acts = Vec::new();
+        if self.direction > 0.0 {
+            while let Some(e) = self.plan.events.get(self.next_event) {
+                if e.time > next {
+                    break;
+                }
+                acts.push(e.act);
+                self.next_event += 1;
+            }
+        }
+        // Going back, actions are not undone, and going forward again does not repeat them.
+        self.clock = next;
+        if next >= end && self.direction > 0.0 {
+            self.state = RunState::Finished;
+            self.stop_at = None;
+        } else if arrived || (next <= 0.0 && self.direction < 0.0) {
+            self.state = RunState::Paused { halted: None };
+            self.stop_at = None;
+            self.direction = 1.0;
+        }
+        acts
+    }
+
+    /// Note where the moving arm's measured tip is against the plan now.
+    pub fn track(&mut self, profile: &Profile, arm: usize, measured: &ArmShape) {
+        let Some(place) = self.place(profile, self.clock) else { return };
+        if place.arm != arm {
+            return;
+        }
+        let Some(profile_arm) = profile.arms.get(arm) else { return };
+        let tip = tool_pose(profile_arm, measured).translation.vector;
+        let error = (tip - place.target.position).norm();
+        let t = &mut self.tracking;
+        t.count += 1;
+        t.sum += error;
+        t.max = t.max.max(error);
+        t.last = error;
+        if t.trail.len() == TRAIL {
+            t.trail.remove(0);
+        }
+        t.trail.push((arm, tip));
+    }
+}
