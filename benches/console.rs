@@ -46,7 +46,40 @@ fn busy_console() -> Console {
     console
 }
 
+/// The same console with the shipped case study loaded and half a minute into its run.
+fn running_console() -> Console {
+    let mut console = busy_console();
+    let text = include_str!("../profiles/paths/sample-removal.toml");
+    let sequence = tendon::path::Sequence::from_toml(text, "sample-removal.toml").expect("reads");
+    console.act(Action::Home);
+    for _ in 0..5000 {
+        console.setpoint(0.001);
+    }
+    let start = console.start_shapes();
+    let plan = tendon::path::Planner::new(&console.profile).plan_from(&sequence, &start);
+    console.loaded("sample-removal.toml".into(), Ok((sequence, plan)), start);
+    console.act(Action::RunPause);
+    for i in 0..30_000 {
+        console.setpoint(0.001);
+        if i % 50 == 0 {
+            console.refresh_measured();
+        }
+    }
+    console
+}
+
 fn redraw(c: &mut Criterion) {
+    let mut running = running_console();
+    let keymap = Keymap::builtin().expect("valid");
+    let theme = Theme { color: true };
+    let mut terminal = Terminal::new(TestBackend::new(200, 60)).expect("terminal");
+    c.bench_function("console redraw 200x60, a sequence running", |b| {
+        b.iter(|| {
+            running.refresh_measured();
+            let snapshot = running.clone();
+            terminal.draw(|f| draw(f, black_box(&snapshot), &keymap, &theme)).expect("drawn");
+        })
+    });
     let mut console = busy_console();
     let keymap = Keymap::builtin().expect("valid");
     let theme = Theme { color: true };

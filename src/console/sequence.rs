@@ -9,6 +9,7 @@ use crate::path::plan::lerp;
 use crate::path::{Act, Plan, Sequence};
 use crate::profile::Profile;
 use crate::shape::ArmShape;
+use std::sync::Arc;
 
 /// Speed overrides, percent of each stage's feed.
 pub const OVERRIDES: [u32; 3] = [25, 50, 100];
@@ -63,8 +64,10 @@ impl Tracking {
 #[derive(Debug, Clone)]
 pub struct SequenceRun {
     pub path: String,
-    pub sequence: Sequence,
-    pub plan: Plan,
+    // Shared, not copied: the screen copies the console every frame, and a long
+    // cut's plan runs to megabytes.
+    pub sequence: Arc<Sequence>,
+    pub plan: Arc<Plan>,
     /// The shapes the plan starts from.
     pub start: Vec<ArmShape>,
     /// Seconds into the plan.
@@ -96,8 +99,8 @@ impl SequenceRun {
     pub fn new(path: String, sequence: Sequence, plan: Plan, start: Vec<ArmShape>) -> Self {
         SequenceRun {
             path,
-            sequence,
-            plan,
+            sequence: Arc::new(sequence),
+            plan: Arc::new(plan),
             start,
             clock: 0.0,
             state: RunState::Ready,
