@@ -190,6 +190,8 @@ fn refinement_keeps_a_tight_cornered_path_within_tolerance() {
     coarse.max_depth = 0;
     let unrefined = coarse.plan(&sequence);
     assert!(unrefined.max_deviation > 0.1, "{}", unrefined.max_deviation);
+    let f = unrefined.failures.first().expect("and its preflight says so");
+    assert!(f.reason.contains("strays") && f.reason.contains("tolerance 0.1 mm"), "{f}");
 }
 
 #[test]
@@ -282,6 +284,15 @@ fn bad_files_are_refused_with_file_line_and_what_to_do() {
     assert!(p.iter().any(|m| m.starts_with("f.nc:4: relative moves (G91)")), "{p:?}");
     let p = problems(Sequence::from_gcode("G0 X1 Y2\n", "g.nc", &options));
     assert!(p[0].contains("the first move needs X, Y and Z"), "{p:?}");
+}
+
+#[test]
+fn a_waypoint_may_turn_the_tool_axis_right_round() {
+    // An axis opposite the present one has no unique least turn; it must still be asked for.
+    let text = "name = \"flip\"\n[[stages]]\nkind = \"move\"\narm = \"right\"\nfeed_mm_s = 5.0\nwaypoints = [[80.0, 0.0, 560.0, 0.0, 0.0, -1.0]]\n";
+    let plan = plan(&Sequence::from_toml(text, "flip.toml").expect("reads"));
+    let f = plan.failures.first().expect("a gripper cannot turn to face its own base");
+    assert_eq!(f.waypoint, Some(1), "{f}");
 }
 
 #[test]

@@ -283,10 +283,7 @@ impl Run<'_, '_> {
                     }
                     let rotation = match axis {
                         // The least turn from the present axis: the roll the arm has is kept.
-                        Some(axis) => {
-                            Rotation::rotation_between(&previous.axis(), &axis).unwrap_or_else(Rotation::identity)
-                                * previous.rotation
-                        }
+                        Some(axis) => least_turn(previous.axis(), axis) * previous.rotation,
                         None => previous.rotation,
                     };
                     // Cuts are drawn on the surface; the tool goes the cut depth into it.
@@ -515,6 +512,16 @@ impl Run<'_, '_> {
             } else {
                 self.plan.max_deviation = self.plan.max_deviation.max(error);
             }
+            // The refinement halves a segment only so often: what it could not
+            // straighten fails here.
+            if !solved && error > rules.tolerance + 1e-9 {
+                let why = format!(
+                    "the tip strays {error:.3} mm from the drawn path on the way there (tolerance {} mm); add waypoints or \
+                     loosen the tolerance",
+                    rules.tolerance
+                );
+                return Err(fail(self, why));
+            }
             self.time += dt;
             self.plan.points.push(PlanPoint {
                 time: self.time,
@@ -536,6 +543,16 @@ impl Run<'_, '_> {
         }
         Ok(())
     }
+}
+
+/// The smallest rotation taking unit `from` to unit `to`; half a turn about a
+/// perpendicular when they are opposite (where `rotation_between` has none).
+fn least_turn(from: Vec3, to: Vec3) -> Rotation {
+    Rotation::rotation_between(&from, &to).unwrap_or_else(|| {
+        let side = if from.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
+        let axis = nalgebra::Unit::new_normalize(from.cross(&side));
+        Rotation::from_axis_angle(&axis, std::f64::consts::PI)
+    })
 }
 
 /// The straight line in shape space (seed eq. 12, in (u, v)).
