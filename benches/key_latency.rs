@@ -13,7 +13,7 @@ use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tendon::console::keymap::Keymap;
-use tendon::console::run::{Shared, drive, lock, press};
+use tendon::console::run::{Session, Shared, drive, lock};
 use tendon::console::state::Console;
 use tendon::link::protocol::{MOTORS, Message, decode, encode};
 use tendon::link::transport::{Address, Link};
@@ -69,15 +69,16 @@ fn main() {
         let link = Link::open(&address).await.expect("loopback");
         let shared: Shared = Arc::new(Mutex::new(Console::new(profile)));
         let (commands, outgoing) = mpsc::unbounded_channel();
-        tokio::spawn(drive(link, shared.clone(), outgoing, Duration::from_millis(1), Duration::from_millis(250)));
+        tokio::spawn(drive(link, shared.clone(), outgoing, None, Duration::from_millis(1), Duration::from_millis(250)));
+        let session = Session { shared: shared.clone(), commands, recorder: None };
         let key = |code| KeyEvent::new(code, KeyModifiers::NONE);
 
         tokio::time::sleep(Duration::from_millis(200)).await;
-        press(&shared, &keymap, &KeyEvent::new(KeyCode::Char('A'), KeyModifiers::SHIFT), &commands);
+        session.press(&keymap, &KeyEvent::new(KeyCode::Char('A'), KeyModifiers::SHIFT));
         tokio::time::sleep(Duration::from_millis(100)).await;
         // Bend a little first: a straight arm at full reach can only come in.
         for _ in 0..5 {
-            press(&shared, &keymap, &key(KeyCode::PageDown), &commands);
+            session.press(&keymap, &key(KeyCode::PageDown));
         }
         let mut latencies = Vec::with_capacity(SAMPLES);
         let mut refused = 0;
@@ -105,7 +106,7 @@ fn main() {
             let before = lock(&shared).arms[0].target;
             let code = if i % 2 == 0 { KeyCode::Right } else { KeyCode::Left };
             let pressed = Instant::now();
-            press(&shared, &keymap, &key(code), &commands);
+            session.press(&keymap, &key(code));
             if lock(&shared).arms[0].target == before {
                 refused += 1;
                 continue;

@@ -16,4 +16,5 @@ pub mod mock;
 pub mod motors;
 pub mod path;
 pub mod profile;
+pub mod record;
 pub mod shape;

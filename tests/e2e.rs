@@ -82,8 +82,15 @@ fn wait_for_file(path: &PathBuf, text: &str) -> String {
 /// Start `tendon ARGS` in a 100x30 terminal; its exit code goes to the returned file.
 fn start(tmux: &Tmux, log: &std::path::Path, args: &str) -> PathBuf {
     let status = temp("status");
-    let command =
-        format!("{} --log {} {args}; echo exit=$? > {}", env!("CARGO_BIN_EXE_tendon"), log.display(), status.display());
+    // Recordings go to a data directory of the test's own.
+    let data = log.with_extension("data");
+    let command = format!(
+        "XDG_DATA_HOME={} {} --log {} {args}; echo exit=$? > {}",
+        data.display(),
+        env!("CARGO_BIN_EXE_tendon"),
+        log.display(),
+        status.display()
+    );
     let out = tmux.run(&["new-session", "-d", "-s", "console", "-x", "100", "-y", "30", &command]);
     assert!(out.status.success(), "tmux: {}", String::from_utf8_lossy(&out.stderr));
     status
@@ -129,6 +136,13 @@ fn the_console_arms_jogs_stops_and_quits_cleanly() {
     wait_for_file(&status, "exit=0");
     let diagnostics = wait_for_file(&log, "console stopped");
     assert!(diagnostics.contains("jog_z_minus"), "{diagnostics}");
+    // By default the session was recorded, in the data directory.
+    let recordings = log.with_extension("data").join("tendon").join("recordings");
+    let file = std::fs::read_dir(&recordings).expect("a recordings directory").flatten().next().expect("a recording");
+    let recording = tendon::record::read::read(&file.path()).expect("readable");
+    assert!(!recording.truncated, "closed properly on quit");
+    assert!(recording.records.iter().any(|(_, r)| matches!(r, tendon::record::Record::Plan(p) if p.passed)));
+    let _ = std::fs::remove_dir_all(log.with_extension("data"));
 }
 
 #[test]

@@ -27,6 +27,13 @@ pub struct ConsoleArgs {
     /// A cut path or sequence to load (TOML, CSV or G-code); `p` in the console loads one too.
     #[arg(long, value_name = "FILE")]
     pub path: Option<PathBuf>,
+    /// Record the session to this MCAP file (default: a new file in the user's
+    /// data directory, tendon/recordings/).
+    #[arg(long, value_name = "FILE", conflicts_with = "no_record")]
+    pub record: Option<PathBuf>,
+    /// Do not record the session.
+    #[arg(long)]
+    pub no_record: bool,
     /// No colours (also when the NO_COLOR environment variable is set).
     #[arg(long)]
     pub no_color: bool,
@@ -46,6 +53,8 @@ impl Default for ConsoleArgs {
             profile: None,
             keymap: None,
             path: None,
+            record: None,
+            no_record: false,
             no_color: false,
             rate: 1000.0,
             timeout_ms: 250,
@@ -72,6 +81,12 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
         anyhow::bail!("--timeout-ms {}: give a link timeout from 20 to 10000 ms", args.timeout_ms);
     }
     let profile = Profile::load_or_builtin(args.profile.as_deref())?;
+    // The recording keeps the profile's text, whole.
+    let profile_text = match &args.profile {
+        Some(path) => std::fs::read_to_string(path).unwrap_or_default(),
+        None => crate::profile::BUILTIN_TEXT.to_string(),
+    };
+    let record = if args.no_record { None } else { args.record.clone().or_else(crate::record::default_path) };
     let keymap = match &args.keymap {
         Some(path) => Keymap::load(path)?,
         None => Keymap::builtin().context("the built-in key map")?,
@@ -95,6 +110,8 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
         rate_hz: args.rate,
         link_timeout: Duration::from_millis(args.timeout_ms),
         sequence: args.path.clone(),
+        record,
+        profile_text,
     })?;
     Ok(ExitCode::SUCCESS)
 }

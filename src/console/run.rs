@@ -17,6 +17,7 @@ use crate::link::protocol::{Command, Message};
 use crate::link::transport::{Address, Link};
 use crate::path::{ListOptions, Planner, Sequence};
 use crate::profile::Profile;
+use crate::record::{ActionRecord, LinkRecord, LogRecord, PlanRecord, Record, Recorder, RunRecord, SessionRecord};
 use anyhow::Context;
 use crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use futures_util::StreamExt;
@@ -39,6 +40,19 @@ pub struct Options {
     pub link_timeout: Duration,
     /// A sequence to load at the start.
     pub sequence: Option<PathBuf>,
+    /// Where to record the session (`None`: not recorded), and the profile's
+    /// text for the recording.
+    pub record: Option<PathBuf>,
+    pub profile_text: String,
+}
+
+/// What the terminal loop, the link loop and the tests share: the state, the
+/// way to the link, and the recording.
+#[derive(Debug, Clone)]
+pub struct Session {
+    pub shared: Shared,
+    pub commands: mpsc::UnboundedSender<Message>,
+    pub recorder: Option<Arc<Recorder>>,
 }
 
 /// Redraws per second.
@@ -68,20 +82,40 @@ pub fn run(options: Options) -> anyhow::Result<()> {
             ref a => a.to_string(),
         };
         console.log_path = options.log_path.as_ref().map(|p| p.display().to_string());
+        let recorder = options.record.as_ref().and_then(|path| {
+            let session = SessionRecord {
+                version: env!("CARGO_PKG_VERSION").into(),
+                link: options.address.to_string(),
+                profile_source: options.profile.source.clone(),
+                profile_toml: options.profile_text.clone(),
+            };
+            match Recorder::start(path, session, crate::record::QUEUE) {
+                Ok(r) => Some(Arc::new(r)),
+                Err(e) => {
+                    console.say(format!(
+                        "not recording: cannot create {}: {e}; the robot runs unrecorded",
+                        path.display()
+                    ));
+                    None
+                }
+            }
+        });
         let shared: Shared = Arc::new(Mutex::new(console));
-        if let Some(path) = &options.sequence {
-            load(&shared, path);
-        }
         let (commands, outgoing) = mpsc::unbounded_channel();
+        let session = Session { shared: shared.clone(), commands, recorder: recorder.clone() };
+        if let Some(path) = &options.sequence {
+            session.load(path);
+        }
         let period = Duration::from_secs_f64(1.0 / options.rate_hz);
-        let stream = tokio::spawn(drive(link, shared.clone(), outgoing, period, options.link_timeout));
+        let stream =
+            tokio::spawn(drive(link, shared.clone(), outgoing, recorder.clone(), period, options.link_timeout));
         tracing::info!(address = %options.address, rate_hz = options.rate_hz, "console started");
 
         let mut terminal = ratatui::try_init()?;
-        let result = interact(&mut terminal, &shared, &options.keymap, &options.theme, &commands).await;
+        let result = interact(&mut terminal, &session, &options.keymap, &options.theme).await;
         if let Err(e) = &result {
             // However the terminal ended, the robot stops before the console goes.
-            stop(&shared, &commands, &format!("{e:#}"));
+            session.stop(&format!("{e:#}"));
         }
         // Not `restore`, which prints its error: a terminal that hung up has no
         // stderr either, and printing there would panic on the way out.
@@ -90,9 +124,12 @@ pub fn run(options: Options) -> anyhow::Result<()> {
         }
 
         // The quick-stop that quitting queued goes out before the stream ends.
-        drop(commands);
+        drop(session);
         let _ = tokio::time::timeout(Duration::from_millis(500), stream).await;
         drop(mock);
+        if let Some(r) = &recorder {
+            r.finish();
+        }
         tracing::info!("console stopped");
         result
     })
@@ -110,68 +147,95 @@ pub fn key_action(keymap: &Keymap, key: &KeyEvent) -> Option<Action> {
     })
 }
 
-/// Apply one key to the state and queue what it sends; true when it quits.
-/// While the file prompt is open, keys are its text, but the stop key still
-/// stops (and closes the prompt) and ctrl-c still quits.
-pub fn press(shared: &Shared, keymap: &Keymap, key: &KeyEvent, commands: &mpsc::UnboundedSender<Message>) -> bool {
-    if key.kind == KeyEventKind::Release {
-        return false;
-    }
-    let action = key_action(keymap, key);
-    let prompting = lock(shared).prompt.is_some();
-    let effects = if prompting && !matches!(action, Some(Action::Stop | Action::Quit)) {
-        let edit = match key.code {
-            KeyCode::Enter => Some(PromptKey::Enter),
-            KeyCode::Backspace => Some(PromptKey::Backspace),
-            KeyCode::Char(c) if !key.modifiers.contains(KeyModifiers::CONTROL) => Some(PromptKey::Char(c)),
-            _ => None,
-        };
-        match edit {
-            Some(edit) => lock(shared).prompt_key(edit),
-            None => return false,
+impl Session {
+    /// Apply one key to the state and queue what it sends; true when it quits.
+    /// While the file prompt is open, keys are its text, but the stop key still
+    /// stops (and closes the prompt) and ctrl-c still quits.
+    pub fn press(&self, keymap: &Keymap, key: &KeyEvent) -> bool {
+        if key.kind == KeyEventKind::Release {
+            return false;
         }
-    } else {
-        let Some(action) = action else { return false };
-        tracing::debug!(action = action.name(), "key");
-        lock(shared).act(action)
-    };
-    let mut quit = false;
-    for effect in effects {
-        match effect {
-            Effect::Send(message) => {
-                let _ = commands.send(message);
+        let action = key_action(keymap, key);
+        let prompting = lock(&self.shared).prompt.is_some();
+        let effects = if prompting && !matches!(action, Some(Action::Stop | Action::Quit)) {
+            let edit = match key.code {
+                KeyCode::Enter => Some(PromptKey::Enter),
+                KeyCode::Backspace => Some(PromptKey::Backspace),
+                KeyCode::Char(c) if !key.modifiers.contains(KeyModifiers::CONTROL) => Some(PromptKey::Char(c)),
+                _ => None,
+            };
+            match edit {
+                Some(edit) => lock(&self.shared).prompt_key(edit),
+                None => return false,
             }
-            Effect::Load(path) => load(shared, &path),
-            Effect::Quit => quit = true,
+        } else {
+            let Some(action) = action else { return false };
+            tracing::debug!(action = action.name(), "key");
+            if let Some(r) = &self.recorder {
+                let key = crate::console::keymap::Key::from_event(key).map_or_else(String::new, |k| k.to_string());
+                r.record(Record::Action(ActionRecord { action: action.name().into(), key }));
+            }
+            lock(&self.shared).act(action)
+        };
+        let mut quit = false;
+        for effect in effects {
+            match effect {
+                Effect::Send(message) => {
+                    let _ = self.commands.send(message);
+                }
+                Effect::Load(path) => self.load(&path),
+                Effect::Quit => quit = true,
+            }
         }
+        quit
     }
-    quit
-}
 
-/// Read and plan a sequence file, outside the lock (planning a long path takes
-/// a while, and the stream must not wait for it), and hand it to the console.
-pub fn load(shared: &Shared, path: &Path) {
-    let (profile, start) = {
-        let console = lock(shared);
-        (console.profile.clone(), console.start_shapes())
-    };
-    let result = Sequence::load(path, &ListOptions::default())
-        .map(|sequence| {
-            let plan = Planner::new(&profile).plan_from(&sequence, &start);
-            (sequence, plan)
-        })
-        .map_err(|e| e.to_string().replace('\n', "; "));
-    tracing::info!(path = %path.display(), ok = result.is_ok(), "sequence loaded");
-    lock(shared).loaded(path.display().to_string(), result, start);
+    /// Read and plan a sequence file, outside the lock (planning a long path
+    /// takes a while, and the stream must not wait for it), and hand it over.
+    pub fn load(&self, path: &Path) {
+        let (profile, start) = {
+            let console = lock(&self.shared);
+            (console.profile.clone(), console.start_shapes())
+        };
+        let result = Sequence::load(path, &ListOptions::default())
+            .map(|sequence| {
+                let plan = Planner::new(&profile).plan_from(&sequence, &start);
+                (sequence, plan)
+            })
+            .map_err(|e| e.to_string().replace('\n', "; "));
+        tracing::info!(path = %path.display(), ok = result.is_ok(), "sequence loaded");
+        if let (Some(r), Ok((sequence, plan))) = (&self.recorder, &result) {
+            r.record(Record::Plan(PlanRecord {
+                path: path.display().to_string(),
+                name: sequence.name.clone(),
+                passed: plan.passed(),
+                failure: plan.failures.first().map(ToString::to_string),
+                stages: sequence.stages.iter().map(|s| s.name()).collect(),
+                points: plan
+                    .points
+                    .iter()
+                    .map(|p| [p.time, p.arm as f64, p.stage as f64, p.target.x, p.target.y, p.target.z])
+                    .collect(),
+            }));
+        }
+        lock(&self.shared).loaded(path.display().to_string(), result, start);
+    }
+
+    /// Quick-stop every motor and disarm, for an exit the operator did not ask for.
+    fn stop(&self, why: &str) {
+        tracing::warn!(why, "stopping the robot");
+        lock(&self.shared).act(Action::Stop);
+        let _ = self.commands.send(Message::command(Command::QuickStop, 0));
+    }
 }
 
 async fn interact(
     terminal: &mut ratatui::DefaultTerminal,
-    shared: &Shared,
+    session: &Session,
     keymap: &Keymap,
     theme: &Theme,
-    commands: &mpsc::UnboundedSender<Message>,
 ) -> anyhow::Result<()> {
+    let mut logged = 0;
     let mut events = crossterm::event::EventStream::new();
     let mut redraw = tokio::time::interval(Duration::from_secs_f64(1.0 / FRAME_RATE));
     redraw.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -180,33 +244,26 @@ async fn interact(
         tokio::select! {
             event = events.next() => match event {
                 Some(Ok(Event::Key(key))) => {
-                    if press(shared, keymap, &key, commands) {
+                    if session.press(keymap, &key) {
                         return Ok(());
                     }
                 }
-                Some(Ok(Event::Resize(..))) => paint(terminal, shared, keymap, theme).context("cannot draw")?,
+                Some(Ok(Event::Resize(..))) => paint(terminal, session, keymap, theme, &mut logged).context("cannot draw")?,
                 Some(Ok(_)) => {}
                 Some(Err(e)) => return Err(anyhow::anyhow!("cannot read the terminal: {e}")),
                 None => {
-                    stop(shared, commands, "the terminal closed");
+                    session.stop("the terminal closed");
                     return Ok(());
                 }
             },
-            _ = redraw.tick() => paint(terminal, shared, keymap, theme).context("cannot draw")?,
+            _ = redraw.tick() => paint(terminal, session, keymap, theme, &mut logged).context("cannot draw")?,
             _ = hangup.recv() => {
                 // The SSH session dropped or the console was told to end: stop first.
-                stop(shared, commands, "hung up or terminated");
+                session.stop("hung up or terminated");
                 return Ok(());
             }
         }
     }
-}
-
-/// Quick-stop every motor and disarm, for an exit the operator did not ask for.
-fn stop(shared: &Shared, commands: &mpsc::UnboundedSender<Message>, why: &str) {
-    tracing::warn!(why, "stopping the robot");
-    lock(shared).act(Action::Stop);
-    let _ = commands.send(Message::command(Command::QuickStop, 0));
 }
 
 /// SIGHUP and SIGTERM as one stream of wake-ups.
@@ -227,19 +284,61 @@ fn hangup_signals() -> std::io::Result<mpsc::UnboundedReceiver<()>> {
 
 /// Draw from a copy of the state, so that the lock is not held while the
 /// terminal is written to.
+/// Each frame also records what the operator was told since the last one, and
+/// where a loaded sequence's run is.
 fn paint(
     terminal: &mut ratatui::DefaultTerminal,
-    shared: &Shared,
+    session: &Session,
     keymap: &Keymap,
     theme: &Theme,
+    logged: &mut u64,
 ) -> anyhow::Result<()> {
     let snapshot = {
-        let mut console = lock(shared);
+        let mut console = lock(&session.shared);
         console.refresh_measured();
+        if let Some(r) = &session.recorder {
+            console.recording = Some(r.view());
+        }
         console.clone()
     };
+    if let Some(r) = &session.recorder {
+        record_frame(r, &snapshot, logged);
+    }
     terminal.draw(|frame| draw(frame, &snapshot, keymap, theme))?;
     Ok(())
+}
+
+/// New messages of the console's log, and the run's place.
+pub fn record_frame(recorder: &Recorder, console: &Console, logged: &mut u64) {
+    let new = console.said.saturating_sub(*logged).min(console.log.len() as u64) as usize;
+    for (t, text) in console.log.iter().skip(console.log.len() - new) {
+        recorder.record(Record::Log(LogRecord { console_time_s: *t, text: text.clone() }));
+    }
+    *logged = console.said;
+    if let Some(run) = &console.sequence
+        && let Some(place) = run.place(&console.profile, run.clock)
+    {
+        let p = place.target.position;
+        recorder.record(Record::Run(RunRecord {
+            state: run.state.name().into(),
+            clock_s: run.clock,
+            stage: place.stage,
+            arm: place.arm,
+            planned_mm: [p.x, p.y, p.z],
+        }));
+    }
+}
+
+fn link_record(event: &str, stats: &crate::link::stats::LinkStats) -> Record {
+    Record::Link(LinkRecord {
+        event: event.into(),
+        sent: stats.sent,
+        received: stats.received,
+        lost: stats.lost,
+        stale: stats.stale,
+        errors: stats.errors.clone(),
+        round_trip_ms: stats.round_trip_mean.map(|s| s * 1e3),
+    })
 }
 
 /// The link's half: setpoints at `period`, telemetry in, commands out, until
@@ -248,9 +347,12 @@ pub async fn drive(
     mut link: Link,
     shared: Shared,
     mut commands: mpsc::UnboundedReceiver<Message>,
+    recorder: Option<Arc<Recorder>>,
     period: Duration,
     timeout: Duration,
 ) {
+    let mut was_lost = false;
+    let mut stats_at = Instant::now();
     let mut tick = tokio::time::interval(period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let opened = Instant::now();
@@ -272,26 +374,56 @@ pub async fn drive(
                 let now = Instant::now();
                 let dt = (now - last).as_secs_f64().min(MAX_DT);
                 last = now;
+                let lost = link.lost(timeout, opened);
                 let setpoint = {
                     let mut console = lock(&shared);
-                    if link.lost(timeout, opened) {
+                    if lost {
                         console.lost();
                     }
                     console.link.stats.clone_from(&link.stats);
                     console.link.since_last = link.since_last();
                     console.setpoint(dt)
                 };
-                if let Err(e) = link.send(Message::Setpoint(setpoint)).await {
-                    failures += 1;
-                    // Once a second at most: a dead link fails at every tick.
-                    if failures % 1000 == 1 {
-                        tracing::warn!(error = %e, failures, "setpoint not sent");
+                match link.send(Message::Setpoint(setpoint)).await {
+                    Ok(sequence) => {
+                        if let Some(r) = &recorder {
+                            r.record(Record::setpoint(sequence, &setpoint));
+                        }
+                    }
+                    Err(e) => {
+                        failures += 1;
+                        // Once a second at most: a dead link fails at every tick.
+                        if failures % 1000 == 1 {
+                            tracing::warn!(error = %e, failures, "setpoint not sent");
+                        }
                     }
                 }
+                if let Some(r) = &recorder {
+                    let event = match (lost, was_lost) {
+                        (true, false) => Some("lost"),
+                        (false, true) => Some("back"),
+                        _ if stats_at.elapsed() >= Duration::from_secs(1) => Some("stats"),
+                        _ => None,
+                    };
+                    if let Some(event) = event {
+                        stats_at = Instant::now();
+                        r.record(link_record(event, &link.stats));
+                    }
+                }
+                was_lost = lost;
             }
             frame = link.next_frame() => match frame {
                 Ok(frame) => match frame.message {
-                    Message::Telemetry(t) => lock(&shared).telemetry(*t),
+                    Message::Telemetry(t) => {
+                        let commanded = {
+                            let mut console = lock(&shared);
+                            console.telemetry(*t);
+                            console.commanded
+                        };
+                        if let Some(r) = &recorder {
+                            r.record(Record::telemetry(frame.sequence, &t, &commanded));
+                        }
+                    }
                     Message::Ack { command, reply, .. } => lock(&shared).acknowledged(command, reply),
                     _ => {}
                 },

@@ -153,6 +153,10 @@ pub struct Console {
     pub sequence: Option<SequenceRun>,
     /// The file prompt's text, while it is open.
     pub prompt: Option<String>,
+    /// Messages said so far (the log keeps the latest), for the recording.
+    pub said: u64,
+    /// The session's recording, as the screen shows it.
+    pub recording: Option<crate::record::RecordingView>,
     settings: Settings,
 }
 
@@ -197,6 +201,8 @@ impl Console {
             keys: BTreeMap::new(),
             sequence: None,
             prompt: None,
+            said: 0,
+            recording: None,
             settings,
         };
         if let Ok(keymap) = Keymap::builtin() {
@@ -223,6 +229,7 @@ impl Console {
             self.log.pop_front();
         }
         self.log.push_back((self.now, message.into()));
+        self.said += 1;
     }
 
     /// Why the robot may not move now, if it may not.

@@ -132,7 +132,7 @@ pub fn draw(frame: &mut Frame, console: &Console, keymap: &Keymap, theme: &Theme
             Panel::Cables => cable_table(frame, body, console, theme, false),
             Panel::Motors => motor_table(frame, body, console, theme, false),
             Panel::Link => {
-                let [link, log] = Layout::vertical([Constraint::Length(9), Constraint::Min(0)]).areas(body);
+                let [link, log] = Layout::vertical([Constraint::Length(10), Constraint::Min(0)]).areas(body);
                 link_panel(frame, link, console, theme, false);
                 log_panel(frame, log, console, theme, false);
             }
@@ -631,6 +631,16 @@ fn link_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, b
         Line::styled(format!("errors   {errors} {}", detail.join(" ")), error_style),
         Line::raw(format!("last     {last}")),
         Line::raw(format!("pack     {pack}, gripper {gripper}")),
+        match &console.recording {
+            None => Line::styled("record   off", theme.dim()),
+            Some(r) => match &r.failed {
+                Some(why) => Line::styled(format!("record   STOPPED: {why}"), theme.fault()),
+                None if r.dropped > 0 => {
+                    Line::styled(format!("record   {} DROPPED (disk too slow?) {}", r.dropped, r.path), theme.warn())
+                }
+                None => Line::raw(format!("record   {}", r.path)),
+            },
+        },
     ];
     let title = folded_title(console, "link", boxed);
     frame.render_widget(Paragraph::new(lines).block(block(title, boxed, theme)), area);

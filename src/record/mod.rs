@@ -1,0 +1,366 @@
+//! Session recording: everything the console sends, receives and is told, in an
+//! MCAP file of JSON messages with JSON schemas, so that standard robotics log
+//! viewers (Foxglove, PlotJuggler) open it without any tool of ours.
+//!
+//! Writing never blocks the robot: the console hands records to a bounded queue
+//! and a thread of its own writes them. A full queue (a stalled disk) drops the
+//! record and counts it, and the console shows the count. Every second the
+//! thread closes its chunk and flushes, so a console killed outright leaves a
+//! file readable up to the last second.
+
+pub mod read;
+mod schema;
+
+use crate::link::protocol::{MOTORS, Setpoint, Telemetry};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// Records queued at most: four seconds at 1 kHz each way.
+pub const QUEUE: usize = 8192;
+/// How often the writer closes its chunk and flushes.
+const FLUSH_EVERY: Duration = Duration::from_secs(1);
+
+/// The channels, by topic. Each message is one JSON object of its schema.
+pub mod topic {
+    pub const SESSION: &str = "/tendon/session";
+    pub const SETPOINT: &str = "/tendon/setpoint";
+    pub const TELEMETRY: &str = "/tendon/telemetry";
+    pub const ACTION: &str = "/tendon/action";
+    pub const LOG: &str = "/tendon/log";
+    pub const LINK: &str = "/tendon/link";
+    pub const PLAN: &str = "/tendon/plan";
+    pub const RUN: &str = "/tendon/run";
+}
+
+/// Once, first: what the session ran with.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
+pub struct SessionRecord {
+    pub version: String,
+    pub link: String,
+    pub profile_source: String,
+    /// The profile's TOML, whole, so that the recording explains itself.
+    pub profile_toml: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
+pub struct SetpointRecord {
+    pub sequence: u32,
+    pub time_us: u64,
+    pub positions: Vec<i32>,
+    pub spindle_rpm: u16,
+    pub motion_enabled: bool,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
+pub struct MotorRecord {
+    pub position: i32,
+    /// What the console was commanding when this arrived.
+    pub commanded: i32,
+    pub velocity: i32,
+    pub current_ma: i16,
+    pub temperature_c: f64,
+    pub state: String,
+    pub errors: u16,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
+pub struct TelemetryRecord {
+    pub sequence: u32,
+    pub time_us: u64,
+    pub last_setpoint: u32,
+    pub state: String,
+    pub spindle_rpm: u16,
+    pub motors: Vec<MotorRecord>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
+pub struct ActionRecord {
+    pub action: String,
+    pub key: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
+pub struct LogRecord {
+    /// Seconds since the console started, as its message log shows.
+    pub console_time_s: f64,
+    pub text: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
+pub struct LinkRecord {
+    /// `lost`, `back`, or `stats` (once a second).
+    pub event: String,
+    pub sent: u64,
+    pub received: u64,
+    pub lost: u64,
+    pub stale: u64,
+    pub errors: BTreeMap<String, u64>,
+    pub round_trip_ms: Option<f64>,
+}
+
+/// A sequence loaded: its plan, point by point.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
+pub struct PlanRecord {
+    pub path: String,
+    pub name: String,
+    pub passed: bool,
+    pub failure: Option<String>,
+    pub stages: Vec<String>,
+    /// [time_s, arm, stage, x, y, z] per planned point.
+    pub points: Vec<[f64; 6]>,
+}
+
+/// The run, 20 times a second while a sequence is loaded.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
+pub struct RunRecord {
+    pub state: String,
+    pub clock_s: f64,
+    pub stage: usize,
+    pub arm: usize,
+    pub planned_mm: [f64; 3],
+}
+
+/// One record for the file.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Record {
+    Session(SessionRecord),
+    Setpoint(SetpointRecord),
+    Telemetry(TelemetryRecord),
+    Action(ActionRecord),
+    Log(LogRecord),
+    Link(LinkRecord),
+    Plan(PlanRecord),
+    Run(RunRecord),
+}
+
+impl Record {
+    fn topic(&self) -> &'static str {
+        match self {
+            Record::Session(_) => topic::SESSION,
+            Record::Setpoint(_) => topic::SETPOINT,
+            Record::Telemetry(_) => topic::TELEMETRY,
+            Record::Action(_) => topic::ACTION,
+            Record::Log(_) => topic::LOG,
+            Record::Link(_) => topic::LINK,
+            Record::Plan(_) => topic::PLAN,
+            Record::Run(_) => topic::RUN,
+        }
+    }
+
+    fn json(&self) -> serde_json::Result<Vec<u8>> {
+        match self {
+            Record::Session(r) => serde_json::to_vec(r),
+            Record::Setpoint(r) => serde_json::to_vec(r),
+            Record::Telemetry(r) => serde_json::to_vec(r),
+            Record::Action(r) => serde_json::to_vec(r),
+            Record::Log(r) => serde_json::to_vec(r),
+            Record::Link(r) => serde_json::to_vec(r),
+            Record::Plan(r) => serde_json::to_vec(r),
+            Record::Run(r) => serde_json::to_vec(r),
+        }
+    }
+
+    pub fn setpoint(sequence: u32, s: &Setpoint) -> Record {
+        Record::Setpoint(SetpointRecord {
+            sequence,
+            time_us: s.time_us,
+            positions: s.positions.to_vec(),
+            spindle_rpm: s.spindle_rpm,
+            motion_enabled: s.flags & crate::link::protocol::MOTION_ENABLED != 0,
+        })
+    }
+
+    pub fn telemetry(sequence: u32, t: &Telemetry, commanded: &[i32; MOTORS]) -> Record {
+        Record::Telemetry(TelemetryRecord {
+            sequence,
+            time_us: t.time_us,
+            last_setpoint: t.last_setpoint,
+            state: format!("{:?}", t.state),
+            spindle_rpm: t.spindle_rpm,
+            motors: t
+                .motors
+                .iter()
+                .zip(commanded)
+                .map(|(m, &c)| MotorRecord {
+                    position: m.position,
+                    commanded: c,
+                    velocity: m.velocity,
+                    current_ma: m.current_ma,
+                    temperature_c: f64::from(m.temperature_decidegrees) / 10.0,
+                    state: format!("{:?}", m.state),
+                    errors: m.errors,
+                })
+                .collect(),
+        })
+    }
+}
+
+/// What the screen shows of the recording.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RecordingView {
+    pub path: String,
+    pub written: u64,
+    pub dropped: u64,
+    /// Why it stopped, if it did.
+    pub failed: Option<String>,
+}
+
+#[derive(Debug, Default)]
+struct Counters {
+    written: AtomicU64,
+    dropped: AtomicU64,
+    stopped: AtomicBool,
+    failed: Mutex<Option<String>>,
+}
+
+/// The console's end of the recording.
+#[derive(Debug)]
+pub struct Recorder {
+    path: PathBuf,
+    tx: Mutex<Option<SyncSender<(u64, Record)>>>,
+    counters: Arc<Counters>,
+    thread: Mutex<Option<std::thread::JoinHandle<()>>>,
+}
+
+/// Nanoseconds since the UNIX epoch: MCAP's log time.
+fn now_ns() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Where recordings go by default: `recordings/` in the user's data directory,
+/// one file per session named by its start (UTC).
+pub fn default_path() -> Option<PathBuf> {
+    let dir = dirs::data_dir()?.join("tendon").join("recordings");
+    std::fs::create_dir_all(&dir).ok()?;
+    Some(dir.join(format!("session-{}.mcap", chrono::Utc::now().format("%Y%m%d-%H%M%S"))))
+}
+
+impl Recorder {
+    /// Create the file and start the writer thread. `queue` bounds what may wait.
+    pub fn start(path: &Path, session: SessionRecord, queue: usize) -> std::io::Result<Recorder> {
+        let file = std::fs::File::create(path)?;
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("")
+            .library(format!("tendon {}", env!("CARGO_PKG_VERSION")));
+        let writer = options.create(std::io::BufWriter::new(file)).map_err(std::io::Error::other)?;
+        let (tx, rx) = sync_channel(queue);
+        let counters = Arc::new(Counters::default());
+        let thread_counters = counters.clone();
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || write_loop(writer, rx, &thread_counters))?;
+        let recorder =
+            Recorder { path: path.to_path_buf(), tx: Mutex::new(Some(tx)), counters, thread: Mutex::new(Some(thread)) };
+        recorder.record(Record::Session(session));
+        Ok(recorder)
+    }
+
+    /// Queue a record; never waits. Counted as dropped when the queue is full
+    /// or the writer has stopped.
+    pub fn record(&self, record: Record) {
+        let guard = self.tx.lock().unwrap_or_else(|p| p.into_inner());
+        let Some(tx) = guard.as_ref() else { return };
+        match tx.try_send((now_ns(), record)) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                self.counters.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    pub fn view(&self) -> RecordingView {
+        RecordingView {
+            path: self.path.display().to_string(),
+            written: self.counters.written.load(Ordering::Relaxed),
+            dropped: self.counters.dropped.load(Ordering::Relaxed),
+            failed: self.counters.failed.lock().unwrap_or_else(|p| p.into_inner()).clone(),
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Write what is queued, close the file (with its summary), and wait for it.
+    pub fn finish(&self) {
+        self.tx.lock().unwrap_or_else(|p| p.into_inner()).take();
+        if let Some(thread) = self.thread.lock().unwrap_or_else(|p| p.into_inner()).take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.finish();
+    }
+}
+
+/// The writer thread: channels on first use, a chunk closed every second.
+fn write_loop(
+    mut writer: mcap::Writer<std::io::BufWriter<std::fs::File>>,
+    rx: Receiver<(u64, Record)>,
+    counters: &Counters,
+) {
+    let mut channels: BTreeMap<&'static str, u16> = BTreeMap::new();
+    let mut sequence = 0u32;
+    let mut last_flush = Instant::now();
+    let fail = |why: String| {
+        tracing::warn!(why, "recording stopped");
+        counters.stopped.store(true, Ordering::Relaxed);
+        *counters.failed.lock().unwrap_or_else(|p| p.into_inner()) = Some(why);
+    };
+    loop {
+        let next = rx.recv_timeout(FLUSH_EVERY);
+        match next {
+            Ok((log_time, record)) => {
+                if counters.stopped.load(Ordering::Relaxed) {
+                    counters.dropped.fetch_add(1, Ordering::Relaxed);
+                    continue;
+                }
+                let topic = record.topic();
+                let channel = match channels.get(topic) {
+                    Some(&c) => c,
+                    None => match schema::add_channel(&mut writer, topic) {
+                        Ok(c) => {
+                            channels.insert(topic, c);
+                            c
+                        }
+                        Err(e) => {
+                            fail(format!("cannot add channel {topic}: {e}"));
+                            continue;
+                        }
+                    },
+                };
+                let Ok(data) = record.json() else { continue };
+                sequence = sequence.wrapping_add(1);
+                let header =
+                    mcap::records::MessageHeader { channel_id: channel, sequence, log_time, publish_time: log_time };
+                if let Err(e) = writer.write_to_known_channel(&header, &data) {
+                    fail(format!("cannot write: {e}"));
+                    continue;
+                }
+                counters.written.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+        if last_flush.elapsed() >= FLUSH_EVERY && !counters.stopped.load(Ordering::Relaxed) {
+            last_flush = Instant::now();
+            if let Err(e) = writer.flush() {
+                fail(format!("cannot flush: {e}"));
+            }
+        }
+    }
+    if !counters.stopped.load(Ordering::Relaxed)
+        && let Err(e) = writer.finish()
+    {
+        fail(format!("cannot close: {e}"));
+    }
+}
