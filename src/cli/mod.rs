@@ -10,6 +10,7 @@ mod fk;
 mod ik;
 mod mock;
 mod plan;
+mod recording;
 mod report;
 
 use anyhow::Context;
@@ -46,6 +47,9 @@ pub enum Command {
     /// Plan a cut path or sequence and run its preflight (every waypoint
     /// reachable, every limit met, the arms clear). Exit code 4: it failed.
     Plan(plan::PlanArgs),
+    /// Report on a recorded session: planned against measured tip path per
+    /// stage, following errors, the link, faults and refusals.
+    Report(recording::ReportArgs),
     /// Validate robot profiles; exits non-zero if any is refused.
     Check(check::CheckArgs),
     /// Print the robot's model at its home shape.
@@ -71,6 +75,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Mock(args)) => mock::run(&args),
         Some(Command::Check(args)) => Ok(check::run(&args)),
         Some(Command::Plan(args)) => plan::run(&args),
+        Some(Command::Report(args)) => recording::run_report(&args),
         Some(Command::State { profile }) => report::print_state(profile.as_deref()),
     }
 }

@@ -436,4 +436,8 @@ pub async fn drive(
             },
         }
     }
+    // The recording ends with the link's final count.
+    if let Some(r) = &recorder {
+        r.record(link_record("stats", &link.stats));
+    }
 }

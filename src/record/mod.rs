@@ -9,6 +9,7 @@
 //! file readable up to the last second.
 
 pub mod read;
+pub mod report;
 mod schema;
 
 use crate::link::protocol::{MOTORS, Setpoint, Telemetry};
@@ -56,26 +57,28 @@ pub struct SetpointRecord {
     pub motion_enabled: bool,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
-pub struct MotorRecord {
-    pub position: i32,
-    /// What the console was commanding when this arrived.
-    pub commanded: i32,
-    pub velocity: i32,
-    pub current_ma: i16,
-    pub temperature_c: f64,
-    pub state: String,
-    pub errors: u16,
-}
-
+/// One telemetry frame. Per-motor values are arrays indexed by motor id - 1
+/// (motors 1 to 19), compact enough for an hour at 1 kHz, and plotted as
+/// `position[4]` and the like by the viewers.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct TelemetryRecord {
     pub sequence: u32,
     pub time_us: u64,
     pub last_setpoint: u32,
+    /// The pack: Idle, Armed, Stopping or Fault.
     pub state: String,
     pub spindle_rpm: u16,
-    pub motors: Vec<MotorRecord>,
+    /// Encoder counts.
+    pub position: Vec<i32>,
+    /// What the console was commanding when the frame arrived, counts.
+    pub commanded: Vec<i32>,
+    pub velocity: Vec<i32>,
+    pub current_ma: Vec<i16>,
+    pub temperature_c: Vec<f64>,
+    /// 0 disabled, 1 ready, 2 enabled, 3 quick-stop, 4 fault.
+    pub motor_state: Vec<u8>,
+    /// Error bits (docs/protocol.md).
+    pub errors: Vec<u16>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
@@ -182,20 +185,13 @@ impl Record {
             last_setpoint: t.last_setpoint,
             state: format!("{:?}", t.state),
             spindle_rpm: t.spindle_rpm,
-            motors: t
-                .motors
-                .iter()
-                .zip(commanded)
-                .map(|(m, &c)| MotorRecord {
-                    position: m.position,
-                    commanded: c,
-                    velocity: m.velocity,
-                    current_ma: m.current_ma,
-                    temperature_c: f64::from(m.temperature_decidegrees) / 10.0,
-                    state: format!("{:?}", m.state),
-                    errors: m.errors,
-                })
-                .collect(),
+            position: t.motors.iter().map(|m| m.position).collect(),
+            commanded: commanded.to_vec(),
+            velocity: t.motors.iter().map(|m| m.velocity).collect(),
+            current_ma: t.motors.iter().map(|m| m.current_ma).collect(),
+            temperature_c: t.motors.iter().map(|m| f64::from(m.temperature_decidegrees) / 10.0).collect(),
+            motor_state: t.motors.iter().map(|m| m.state as u8).collect(),
+            errors: t.motors.iter().map(|m| m.errors).collect(),
         })
     }
 }

@@ -45,7 +45,7 @@ fn parse(topic: &str, data: &[u8]) -> Option<Record> {
 /// `wanted` picks the topics worth parsing (parsing is most of the cost).
 pub fn stream(
     path: &Path,
-    wanted: impl Fn(&str) -> bool,
+    mut wanted: impl FnMut(&str) -> bool,
     mut each: impl FnMut(u64, Record),
 ) -> Result<(u64, bool), ReadError> {
     let shown = path.display().to_string();
