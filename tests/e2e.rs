@@ -1,7 +1,8 @@
 //! The real binary in a real pseudo-terminal (tmux): it opens the console on the
 //! built-in mock pack, arms, jogs, shows help, loads and runs the case study,
-//! stops, quits cleanly; and when the
-//! terminal goes away (an SSH session dropping) it stops the robot and exits.
+//! stops, quits cleanly; when the terminal goes away (an SSH session
+//! dropping) it stops the robot and exits; killed outright mid-motion, the
+//! pack (in a process of its own) stops on its watchdog and the recording reads.
 //! `.ci/run` installs tmux where it is missing.
 
 use std::path::PathBuf;
@@ -157,4 +158,72 @@ fn a_terminal_that_goes_away_stops_the_robot() {
     tmux.run(&["kill-session", "-t", "console"]);
     let diagnostics = wait_for_file(&log, "console stopped");
     assert!(diagnostics.contains("stopping the robot"), "{diagnostics}");
+}
+
+/// The telemetry a pack sends to whoever last sent it a valid frame.
+fn probe_pack(port: u16) -> tendon::link::protocol::Telemetry {
+    use tendon::link::protocol::{Frame, Message, decode, encode};
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").expect("a socket");
+    socket.connect(("127.0.0.1", port)).expect("connect");
+    socket.set_read_timeout(Some(Duration::from_secs(2))).expect("timeout");
+    let mut out = Vec::new();
+    encode(&Frame { sequence: 1, message: Message::Heartbeat { time_us: 0 } }, &mut out);
+    socket.send(&out).expect("sent");
+    let mut buf = [0u8; 2048];
+    loop {
+        let n = socket.recv(&mut buf).expect("the pack answers");
+        if let Ok(Frame { message: Message::Telemetry(t), .. }) = decode(&buf[..n]) {
+            return *t;
+        }
+    }
+}
+
+#[test]
+fn killed_mid_motion_the_pack_stops_on_its_watchdog_and_the_recording_reads() {
+    use tendon::link::protocol::PackState;
+    let tmux = Tmux::new("kill");
+    // The pack in a process of its own, as hardware would be.
+    let port = 41_000 + (std::process::id() % 20_000) as u16;
+    struct Kill(std::process::Child);
+    impl Drop for Kill {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let _pack = Kill(
+        Command::new(env!("CARGO_BIN_EXE_tendon"))
+            .args(["mock", "--udp", &format!("127.0.0.1:{port}")])
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .expect("the mock pack starts"),
+    );
+    let log = temp("kill.log");
+    let recording = temp("kill.mcap");
+    std::thread::sleep(Duration::from_millis(300));
+    let _status =
+        start(&tmux, &log, &format!("console --link udp://127.0.0.1:{port} --record {}", recording.display()));
+    tmux.wait_for("DISARMED");
+    tmux.keys(&["A"]);
+    tmux.wait_for("[* ARMED]");
+    tmux.keys(&["]", "PageDown", "PageDown", "PageDown"]);
+    std::thread::sleep(Duration::from_millis(1500));
+    // Mid-motion, the console dies without a word.
+    let shell = String::from_utf8_lossy(&tmux.run(&["display-message", "-p", "-t", "console", "#{pane_pid}"]).stdout)
+        .trim()
+        .to_string();
+    let children = Command::new("pgrep").args(["-P", &shell]).output().expect("pgrep");
+    let console = String::from_utf8_lossy(&children.stdout).lines().next().expect("the console's pid").to_string();
+    assert!(Command::new("kill").args(["-9", &console]).status().expect("kill").success());
+    let killed = Instant::now();
+    std::thread::sleep(Duration::from_millis(300));
+    let t = probe_pack(port);
+    assert_ne!(t.state, PackState::Armed, "the pack still armed {:?} after the console died", killed.elapsed());
+    assert!(t.motors.iter().all(|m| m.velocity == 0), "motors still moving: {:?}", t.motors);
+    // The recording reads up to its last complete chunk, setpoints and all.
+    let read = tendon::record::read::read(&recording).expect("readable after kill -9");
+    assert!(read.truncated, "the file was not closed");
+    let setpoints = read.records.iter().filter(|(_, r)| matches!(r, tendon::record::Record::Setpoint(_))).count();
+    assert!(setpoints > 500, "{setpoints} setpoints");
+    let _ = std::fs::remove_file(recording);
 }
