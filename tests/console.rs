@@ -161,3 +161,22 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn arming_onto_telemetry_far_outside_travel_still_commands_within_it() {
+    // A broken pack reports every motor at the end of its counter range.
+    let mut rig = Rig::new();
+    rig.run(0.01);
+    let mut t = rig.measured();
+    for (i, m) in t.motors.iter_mut().enumerate() {
+        m.position = if i % 2 == 0 { i32::MAX } else { i32::MIN };
+    }
+    rig.console.telemetry(t);
+    rig.console.act(Action::Arm);
+    let profile = Profile::builtin().expect("valid");
+    let s = rig.console.setpoint(0.001);
+    for (i, &p) in s.positions.iter().enumerate() {
+        let Some(m) = profile.motor((i + 1) as u8) else { continue };
+        assert!(m.within_travel(m.change_mm(i64::from(p))), "motor {} commanded to {p}", i + 1);
+    }
+}

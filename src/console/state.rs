@@ -753,6 +753,16 @@ impl Console {
                 *position = (i64::from(*position) + step) as i32;
             }
         }
+        // The last guard: whatever the solver, the telemetry adopted at arming or
+        // a sequence asked for, no setpoint leaves a motor's travel.
+        for (i, position) in self.commanded.iter_mut().enumerate() {
+            let Some(m) = self.profile.motor((i + 1) as u8) else { continue };
+            // Rounded towards zero, so that the end count is itself within travel.
+            let inside = |mm: f64| (mm * m.counts_per_mm()).trunc() as i64;
+            let (a, b) = (inside(m.travel[0]), inside(m.travel[1]));
+            let (low, high) = (a.min(b), a.max(b));
+            *position = i64::from(*position).clamp(low, high) as i32;
+        }
         let rpm = if moving && self.spindle_on { self.spindle_rpm } else { 0.0 };
         Setpoint {
             time_us: (self.now * 1e6) as u64,

@@ -111,6 +111,9 @@ pub struct Pack {
     sent: u32,
     now: f64,
     pub stats: LinkStats,
+    /// Deaf and dumb, as behind a cut cable: what it is sent never arrives and
+    /// it sends nothing (its watchdog runs on). For tests of a lost link.
+    pub muted: bool,
 }
 
 impl Pack {
@@ -130,6 +133,7 @@ impl Pack {
             sent: 0,
             now: 0.0,
             stats: LinkStats::default(),
+            muted: false,
         }
     }
 

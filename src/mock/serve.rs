@@ -124,7 +124,9 @@ pub async fn serve(
                 let mut replies: Vec<Frame> = Vec::new();
                 {
                     let mut p = pack.lock().map_err(|_| std::io::Error::other("mock pack state poisoned"))?;
-                    for (from, bytes) in Impairer::due(&mut impairer.inbound, now) {
+                    let inbound = Impairer::due(&mut impairer.inbound, now);
+                    let muted = p.muted;
+                    for (from, bytes) in inbound.into_iter().filter(|_| !muted) {
                         // Only a valid frame tells the pack where its console is.
                         if crate::link::protocol::decode(&bytes).is_ok() {
                             heard = true;
@@ -135,7 +137,7 @@ pub async fn serve(
                         replies.extend(p.receive(&bytes, seconds));
                     }
                     p.step(seconds);
-                    if heard {
+                    if heard && !p.muted {
                         replies.push(p.telemetry());
                     }
                 }

@@ -2,6 +2,8 @@
 //! rig the console's state and screen tests share.
 #![allow(dead_code)] // each test file uses its own part of the rig
 
+pub mod live;
+
 use tendon::console::action::Action;
 use tendon::console::state::{Console, Effect};
 use tendon::link::protocol::{Frame, Message, Telemetry};
