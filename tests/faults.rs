@@ -2,7 +2,7 @@
 //! hostile or broken peer, and loss with delay. All on loopback, bounded in time.
 
 mod common;
-use common::live::Live;
+use common::live::{CutFile, Live};
 use crossterm::event::{KeyCode, KeyModifiers};
 use std::time::{Duration, Instant};
 use tendon::console::sequence::RunState;
@@ -12,28 +12,6 @@ use tendon::mock::serve::{Impairments, in_process};
 use tendon::mock::{Pack, PackConfig, XorShift};
 use tendon::profile::Profile;
 use tokio::net::UdpSocket;
-
-/// A short cut beside the left arm's home, a few seconds long.
-const CUT: &str = r#"
-name = "short cut"
-tool_axis = [0.0, 0.0, 1.0]
-[[stages]]
-kind = "approach"
-arm = "left"
-feed_mm_s = 5.0
-waypoints = [[-80.0, 0.0, 574.0]]
-[[stages]]
-kind = "cut"
-arm = "left"
-feed_mm_s = 2.0
-waypoints = [[-76.0, 0.0, 574.0], [-76.0, 6.0, 574.0], [-80.0, 6.0, 574.0]]
-"#;
-
-fn cut_file(name: &str) -> std::path::PathBuf {
-    let path = std::env::temp_dir().join(format!("tendon-faults-{}-{name}.toml", std::process::id()));
-    std::fs::write(&path, CUT).expect("written");
-    path
-}
 
 fn run_state(live: &Live) -> Option<RunState> {
     live.console().sequence.as_ref().map(|r| r.state.clone())
@@ -47,8 +25,8 @@ async fn a_link_lost_mid_cut_halts_disarms_and_nothing_moves_until_rearmed() {
     live.until("telemetry", 2.0, |c| c.pack.is_some()).await;
     live.char('A');
     live.until("armed", 2.0, |c| c.pack.is_some_and(|t| t.state == PackState::Armed)).await;
-    let cut = cut_file("loss");
-    live.session.as_ref().expect("running").load(&cut);
+    let cut = CutFile::new("loss");
+    live.session.as_ref().expect("running").load(&cut.0);
     live.char('r');
     live.until("the cut", 10.0, |c| c.sequence.as_ref().is_some_and(|r| r.clock > 2.5)).await;
 
@@ -89,7 +67,6 @@ async fn a_link_lost_mid_cut_halts_disarms_and_nothing_moves_until_rearmed() {
     live.until("the end of the cut", 20.0, |c| c.sequence.as_ref().is_some_and(|r| r.state == RunState::Finished))
         .await;
     live.quit().await;
-    let _ = std::fs::remove_file(cut);
 }
 
 fn next(rng: &mut XorShift) -> u64 {
@@ -232,8 +209,8 @@ async fn with_five_percent_loss_and_20_ms_delay_jogs_and_cuts_still_work() {
         })
     })
     .await;
-    let cut = cut_file("impaired");
-    live.session.as_ref().expect("running").load(&cut);
+    let cut = CutFile::new("impaired");
+    live.session.as_ref().expect("running").load(&cut.0);
     live.char('r');
     live.until("the cut", 30.0, |c| c.sequence.as_ref().is_some_and(|r| r.state == RunState::Finished)).await;
     let (tracking, stats) = {
@@ -247,5 +224,4 @@ async fn with_five_percent_loss_and_20_ms_delay_jogs_and_cuts_still_work() {
     let counts = running.counts.lock().expect("counts").dropped_out;
     assert!(stats.lost <= counts, "lost {} of {} dropped", stats.lost, counts);
     live.quit().await;
-    let _ = std::fs::remove_file(cut);
 }

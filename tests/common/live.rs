@@ -13,6 +13,39 @@ use tendon::profile::{BUILTIN_TEXT, Profile};
 use tendon::record::{QUEUE, Recorder, SessionRecord};
 use tokio::sync::mpsc;
 
+/// A short cut beside the left arm's home, a few seconds long.
+pub const SHORT_CUT: &str = r#"
+name = "short cut"
+tool_axis = [0.0, 0.0, 1.0]
+[[stages]]
+kind = "approach"
+arm = "left"
+feed_mm_s = 5.0
+waypoints = [[-80.0, 0.0, 574.0]]
+[[stages]]
+kind = "cut"
+arm = "left"
+feed_mm_s = 2.0
+waypoints = [[-76.0, 0.0, 574.0], [-76.0, 6.0, 574.0], [-80.0, 6.0, 574.0]]
+"#;
+
+/// `SHORT_CUT` in a file of its own (removed when the guard goes).
+pub struct CutFile(pub std::path::PathBuf);
+
+impl CutFile {
+    pub fn new(name: &str) -> CutFile {
+        let path = std::env::temp_dir().join(format!("tendon-cut-{}-{name}.toml", std::process::id()));
+        std::fs::write(&path, SHORT_CUT).expect("written");
+        CutFile(path)
+    }
+}
+
+impl Drop for CutFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
 pub struct Live {
     pub shared: Shared,
     pub session: Option<Session>,
