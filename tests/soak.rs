@@ -8,7 +8,7 @@
 mod common;
 use common::live::{CutFile, Live};
 use crossterm::event::{KeyCode, KeyModifiers};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 use tendon::console::sequence::RunState;
 use tendon::link::protocol::PackState;
 use tendon::mock::serve::{Impairments, in_process};
