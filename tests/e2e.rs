@@ -143,6 +143,23 @@ fn the_console_arms_jogs_stops_and_quits_cleanly() {
     let recording = tendon::record::read::read(&file.path()).expect("readable");
     assert!(!recording.truncated, "closed properly on quit");
     assert!(recording.records.iter().any(|(_, r)| matches!(r, tendon::record::Record::Plan(p) if p.passed)));
+    // Replayed on the same screens, nothing sent; paused, then quit.
+    let replay = format!("{} replay {}", env!("CARGO_BIN_EXE_tendon"), file.path().display());
+    let out = tmux.run(&["new-session", "-d", "-s", "replay", "-x", "100", "-y", "30", &replay]);
+    assert!(out.status.success());
+    let screen_of =
+        |session: &str| String::from_utf8_lossy(&tmux.run(&["capture-pane", "-p", "-t", session]).stdout).into_owned();
+    let started = Instant::now();
+    while !screen_of("replay").contains("REPLAY") {
+        assert!(started.elapsed() < Duration::from_secs(10), "{}", screen_of("replay"));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    tmux.run(&["send-keys", "-t", "replay", "Tab", "Tab", "Tab", "Tab", "Space"]);
+    while !screen_of("replay").contains("PAUSED") {
+        assert!(started.elapsed() < Duration::from_secs(10), "{}", screen_of("replay"));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    tmux.run(&["send-keys", "-t", "replay", "q"]);
     let _ = std::fs::remove_dir_all(log.with_extension("data"));
 }
 

@@ -8,6 +8,7 @@ mod common;
 use common::live::{CutFile, Live};
 use crossterm::event::{KeyCode, KeyModifiers};
 use std::time::Duration;
+use tendon::console::replay::Replay;
 use tendon::console::sequence::RunState;
 use tendon::link::protocol::{PackState, errors};
 use tendon::mock::serve::{Impairments, in_process};
@@ -61,6 +62,30 @@ async fn a_recorded_session_reports_its_cut_its_fault_and_its_refusal() {
     // ... and every other frame sent was a command: enable, and quitting's quick-stop.
     assert_eq!(r.link_stats.sent, setpoints + 2, "{:?}", r.link_stats);
     assert!(r.text().contains("planned against measured tip"));
+
+    // Replayed, the screens' state ends as the session did; nothing is sent.
+    let last_setpoint = recording.records.iter().rev().find_map(|(_, r)| match r {
+        Record::Setpoint(s) => Some(s.positions.clone()),
+        _ => None,
+    });
+    let last_telemetry = recording.records.iter().rev().find_map(|(_, r)| match r {
+        Record::Telemetry(t) => Some(t.position.clone()),
+        _ => None,
+    });
+    let (mut replay, mut console) = Replay::new("session.mcap".into(), recording).expect("a replay");
+    replay.paused = true;
+    replay.advance(&mut console, 5.0);
+    assert_eq!(replay.clock, 0.0, "paused, the clock stands");
+    replay.paused = false;
+    while !replay.finished() {
+        replay.advance(&mut console, 0.05);
+    }
+    assert_eq!(Some(console.commanded.to_vec()), last_setpoint);
+    assert_eq!(console.pack.map(|t| t.motors.map(|m| m.position).to_vec()), last_telemetry);
+    assert_eq!(console.pack.map(|t| t.state), Some(PackState::Fault));
+    assert!(console.log.iter().any(|(_, m)| m == "operator pressed shift-a (arm)"), "{:?}", console.log);
+    assert!(console.log.iter().any(|(_, m)| m.contains("a sequence is running")));
+    assert_eq!(console.link.stats.sent, setpoints + 2);
     let _ = std::fs::remove_file(file);
 }
 

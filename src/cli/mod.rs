@@ -47,6 +47,9 @@ pub enum Command {
     /// Plan a cut path or sequence and run its preflight (every waypoint
     /// reachable, every limit met, the arms clear). Exit code 4: it failed.
     Plan(plan::PlanArgs),
+    /// Replay a recorded session on the console's screens (nothing is sent):
+    /// space pauses, . steps a second, +/- change the speed, q quits.
+    Replay(recording::ReplayArgs),
     /// Report on a recorded session: planned against measured tip path per
     /// stage, following errors, the link, faults and refusals.
     Report(recording::ReportArgs),
@@ -76,6 +79,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Check(args)) => Ok(check::run(&args)),
         Some(Command::Plan(args)) => plan::run(&args),
         Some(Command::Report(args)) => recording::run_report(&args),
+        Some(Command::Replay(args)) => recording::run_replay(&args),
         Some(Command::State { profile }) => report::print_state(profile.as_deref()),
     }
 }

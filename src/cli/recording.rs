@@ -1,5 +1,5 @@
-//! `tendon report FILE [--json]`: what a recorded session did. (`tendon replay`
-//! drives the console's screens from one.)
+//! `tendon report FILE [--json]`: what a recorded session did; `tendon replay
+//! FILE`: the console's screens driven by it.
 
 use crate::record::report::report;
 use clap::Args;
@@ -14,6 +14,34 @@ pub struct ReportArgs {
     /// One JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// A session recording (MCAP), as the console writes it.
+    #[arg(value_name = "FILE")]
+    pub file: PathBuf,
+    /// Key map (TOML); default: the built-in keymaps/default.toml.
+    #[arg(long, value_name = "FILE")]
+    pub keymap: Option<PathBuf>,
+    /// No colours (also when the NO_COLOR environment variable is set).
+    #[arg(long)]
+    pub no_color: bool,
+}
+
+pub fn run_replay(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
+    use std::io::IsTerminal;
+    let keymap = match &args.keymap {
+        Some(path) => crate::console::keymap::Keymap::load(path)?,
+        None => crate::console::keymap::Keymap::builtin()?,
+    };
+    let recording = crate::record::read::read(&args.file)?;
+    if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
+        anyhow::bail!("replay needs a terminal; for a summary of the recording use `tendon report FILE`");
+    }
+    let theme = crate::console::view::Theme::from_env(args.no_color);
+    crate::console::replay::run(args.file.display().to_string(), recording, &keymap, &theme)?;
+    Ok(ExitCode::SUCCESS)
 }
 
 pub fn run_report(args: &ReportArgs) -> anyhow::Result<ExitCode> {

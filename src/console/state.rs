@@ -157,6 +157,8 @@ pub struct Console {
     pub said: u64,
     /// The session's recording, as the screen shows it.
     pub recording: Option<crate::record::RecordingView>,
+    /// A line that heads the screen (a replay says so).
+    pub banner: Option<String>,
     settings: Settings,
 }
 
@@ -203,6 +205,7 @@ impl Console {
             prompt: None,
             said: 0,
             recording: None,
+            banner: None,
             settings,
         };
         if let Ok(keymap) = Keymap::builtin() {

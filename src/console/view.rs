@@ -279,6 +279,14 @@ fn status_line<'a>(console: &'a Console, theme: &Theme) -> Paragraph<'a> {
         Span::styled(format!("{} arm", arm.name), Style::new().fg(theme.arm(console.selected)).bold()),
         Span::raw(format!(" ({}) | {} | {frame} | step {mm} mm {degrees} deg", arm.tool.name(), state.mode.name())),
     ]);
+    let line = match &console.banner {
+        Some(banner) => {
+            let mut spans = vec![Span::styled(format!("[{banner}] "), theme.warn())];
+            spans.extend(line.spans);
+            Line::from(spans)
+        }
+        None => line,
+    };
     let line = match &console.sequence {
         Some(run) => {
             let mut line = line;
