@@ -60,7 +60,7 @@ pub struct SetpointRecord {
 /// One telemetry frame. Per-motor values are arrays indexed by motor id - 1
 /// (motors 1 to 19), compact enough for an hour at 1 kHz, and plotted as
 /// `position[4]` and the like by the viewers.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct TelemetryRecord {
     pub sequence: u32,
     pub time_us: u64,

@@ -24,7 +24,7 @@ pub struct Recording {
     pub truncated: bool,
 }
 
-fn parse(topic: &str, data: &[u8]) -> Option<Record> {
+pub fn parse(topic: &str, data: &[u8]) -> Option<Record> {
     fn json<T: serde::de::DeserializeOwned>(d: &[u8]) -> Option<T> {
         serde_json::from_slice(d).ok()
     }
@@ -41,13 +41,9 @@ fn parse(topic: &str, data: &[u8]) -> Option<Record> {
     })
 }
 
-/// Every record of the file at `path`, each handed to `each` as it is read;
-/// `wanted` picks the topics worth parsing (parsing is most of the cost).
-pub fn stream(
-    path: &Path,
-    mut wanted: impl FnMut(&str) -> bool,
-    mut each: impl FnMut(u64, Record),
-) -> Result<(u64, bool), ReadError> {
+/// Every message of the file at `path`, raw: its topic, log time and JSON,
+/// in file order. Returns whether the file ended mid-chunk.
+pub fn stream_raw(path: &Path, mut each: impl FnMut(&str, u64, &[u8])) -> Result<bool, ReadError> {
     let shown = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| ReadError::Io { path: shown.clone(), reason: e.to_string() })?;
     if !bytes.starts_with(b"\x89MCAP0\r\n") {
@@ -56,23 +52,33 @@ pub fn stream(
     let options = enum_set!(mcap::read::Options::IgnoreEndMagic);
     let messages = mcap::MessageStream::new_with_options(&bytes, options)
         .map_err(|e| ReadError::NotMcap { path: shown.clone(), reason: e.to_string() })?;
-    let mut skipped = 0;
-    let mut truncated = false;
     for message in messages {
         let Ok(message) = message else {
             // A half-written chunk or record: what came before it stands.
-            truncated = true;
-            break;
+            return Ok(true);
         };
-        let topic = message.channel.topic.as_str();
+        each(message.channel.topic.as_str(), message.log_time, &message.data);
+    }
+    Ok(false)
+}
+
+/// Every record of the file at `path`, each handed to `each` as it is read;
+/// `wanted` picks the topics worth parsing (parsing is most of the cost).
+pub fn stream(
+    path: &Path,
+    mut wanted: impl FnMut(&str) -> bool,
+    mut each: impl FnMut(u64, Record),
+) -> Result<(u64, bool), ReadError> {
+    let mut skipped = 0;
+    let truncated = stream_raw(path, |topic, time, data| {
         if !wanted(topic) {
-            continue;
+            return;
         }
-        match parse(topic, &message.data) {
-            Some(record) => each(message.log_time, record),
+        match parse(topic, data) {
+            Some(record) => each(time, record),
             None => skipped += 1,
         }
-    }
+    })?;
     Ok((skipped, truncated))
 }
 

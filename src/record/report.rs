@@ -3,7 +3,7 @@
 //! measured cable lengths), following errors per motor, the link, and every
 //! fault and refusal with its time.
 
-use super::read::{ReadError, stream};
+use super::read::{ReadError, parse, stream_raw};
 use super::{Record, topic};
 use crate::cables::{CableLengths, shape_from_lengths, straight_lengths};
 use crate::kinematics::tool_pose;
@@ -71,6 +71,15 @@ pub struct Report {
     pub refusals: Vec<Event>,
 }
 
+/// The part of a telemetry record the report reads (the rest is skipped unparsed).
+#[derive(serde::Deserialize)]
+struct TelemetryUsed {
+    state: String,
+    position: Vec<i32>,
+    commanded: Vec<i32>,
+    errors: Vec<u16>,
+}
+
 /// Per-stage sums while they accumulate.
 #[derive(Default)]
 struct Accumulator {
@@ -91,16 +100,61 @@ pub fn report(path: &Path) -> Result<Report, ReadError> {
     let mut stages: Vec<((usize, usize), Accumulator)> = Vec::new();
     let mut following = vec![(0usize, 0i64, 0.0f64); MOTORS];
     let mut was_fault = false;
-    let setpoints = std::cell::Cell::new(0u64);
-    let (_, truncated) = stream(
-        path,
-        // Setpoints are only counted: parsing them is most of a long file.
-        |t| {
-            let setpoint = t == topic::SETPOINT;
-            setpoints.set(setpoints.get() + u64::from(setpoint));
-            !setpoint
-        },
-        |time, record| {
+    let mut setpoints = 0u64;
+    // Two threads: one reads and decompresses the file, this one parses and
+    // adds up, a batch of messages at a time.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<(&'static str, u64, Vec<u8>)>>(8);
+    let reader = std::thread::spawn({
+        let path = path.to_path_buf();
+        move || {
+            let mut batch = Vec::with_capacity(4096);
+            let truncated = stream_raw(&path, |topic, time, data| {
+                let topic = match topic {
+                    topic::SESSION => topic::SESSION,
+                    topic::SETPOINT => topic::SETPOINT,
+                    topic::TELEMETRY => topic::TELEMETRY,
+                    topic::ACTION => topic::ACTION,
+                    topic::LOG => topic::LOG,
+                    topic::LINK => topic::LINK,
+                    topic::PLAN => topic::PLAN,
+                    topic::RUN => topic::RUN,
+                    _ => return,
+                };
+                // Setpoints are only counted: their bytes need not travel.
+                let data = if topic == topic::SETPOINT { Vec::new() } else { data.to_vec() };
+                batch.push((topic, time, data));
+                if batch.len() == batch.capacity() {
+                    let _ = tx.send(std::mem::replace(&mut batch, Vec::with_capacity(4096)));
+                }
+            });
+            let _ = tx.send(batch);
+            truncated
+        }
+    });
+    let mut each = |topic: &str, time: u64, data: &[u8]| {
+        // Setpoints are only counted, and telemetry parsed for what the report
+        // uses: they are nearly all of a long file.
+        let record = match topic {
+            topic::SETPOINT => {
+                setpoints += 1;
+                return;
+            }
+            topic::TELEMETRY => match serde_json::from_slice::<TelemetryUsed>(data) {
+                Ok(t) => Record::Telemetry(super::TelemetryRecord {
+                    state: t.state,
+                    position: t.position,
+                    commanded: t.commanded,
+                    errors: t.errors,
+                    ..super::TelemetryRecord::default()
+                }),
+                Err(_) => return,
+            },
+            _ => match parse(topic, data) {
+                Some(r) => r,
+                None => return,
+            },
+        };
+        {
             let t0 = *start.get_or_insert(time);
             last_time = last_time.max(time);
             let at = (time.saturating_sub(t0)) as f64 * 1e-9;
@@ -187,8 +241,15 @@ pub fn report(path: &Path) -> Result<Report, ReadError> {
                 }
                 Record::Setpoint(_) => {}
             }
-        },
-    )?;
+        }
+    };
+    for batch in rx {
+        for (topic, time, data) in batch {
+            each(topic, time, &data);
+        }
+    }
+    let truncated =
+        reader.join().map_err(|_| ReadError::Io { path: r.file.clone(), reason: "the reader failed".into() })??;
     r.truncated = truncated;
     r.duration_s = start.map_or(0.0, |s| last_time.saturating_sub(s) as f64 * 1e-9);
     let arm_name =
@@ -214,7 +275,7 @@ pub fn report(path: &Path) -> Result<Report, ReadError> {
             rms_counts: if n > 0 { (sq / n as f64).sqrt() } else { 0.0 },
         })
         .collect();
-    r.setpoints = setpoints.get();
+    r.setpoints = setpoints;
     Ok(r)
 }
 
