@@ -51,10 +51,14 @@ fn main() {
     let pack = Command::new(env!("CARGO_BIN_EXE_tendon")).args(["mock", "--udp", &format!("127.0.0.1:{port}")]).spawn();
     if let Ok(mut pack) = pack {
         std::thread::sleep(Duration::from_millis(300));
-        show("UDP to a mock pack in another process", measure(&format!("console --link udp://127.0.0.1:{port}")));
+        let link = format!("console --link udp://127.0.0.1:{port}");
+        show("UDP to a mock pack in another process, not recording", measure(&format!("{link} --no-record")));
+        let file = std::env::temp_dir().join("tendon-idle.mcap");
+        show("the same, recording", measure(&format!("{link} --record {}", file.display())));
+        let _ = std::fs::remove_file(file);
         let _ = pack.kill();
         let _ = pack.wait();
     }
     // What `cargo run --release` opens: the simulated pack runs inside the console.
-    show("with the built-in mock pack simulated in-process", measure(""));
+    show("with the built-in mock pack simulated in-process, not recording", measure("console --no-record"));
 }

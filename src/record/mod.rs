@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -25,6 +25,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 pub const QUEUE: usize = 8192;
 /// How often the writer closes its chunk and flushes.
 const FLUSH_EVERY: Duration = Duration::from_secs(1);
+/// How often the writer takes what has queued (a fifth of the queue at 2 kHz).
+const POLL_EVERY: Duration = Duration::from_millis(10);
 
 /// The channels, by topic. Each message is one JSON object of its schema.
 pub mod topic {
@@ -312,40 +314,48 @@ fn write_loop(
         counters.stopped.store(true, Ordering::Relaxed);
         *counters.failed.lock().unwrap_or_else(|p| p.into_inner()) = Some(why);
     };
-    loop {
-        let next = rx.recv_timeout(FLUSH_EVERY);
-        match next {
-            Ok((log_time, record)) => {
-                if counters.stopped.load(Ordering::Relaxed) {
-                    counters.dropped.fetch_add(1, Ordering::Relaxed);
-                    continue;
+    // The writer wakes on its own every few milliseconds and takes what has
+    // queued: a blocking receive would have every record the console queues
+    // wake this thread, two thousand times a second.
+    let mut open = true;
+    while open {
+        std::thread::sleep(POLL_EVERY);
+        loop {
+            let (log_time, record) = match rx.try_recv() {
+                Ok(next) => next,
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => {
+                    open = false;
+                    break;
                 }
-                let topic = record.topic();
-                let channel = match channels.get(topic) {
-                    Some(&c) => c,
-                    None => match schema::add_channel(&mut writer, topic) {
-                        Ok(c) => {
-                            channels.insert(topic, c);
-                            c
-                        }
-                        Err(e) => {
-                            fail(format!("cannot add channel {topic}: {e}"));
-                            continue;
-                        }
-                    },
-                };
-                let Ok(data) = record.json() else { continue };
-                sequence = sequence.wrapping_add(1);
-                let header =
-                    mcap::records::MessageHeader { channel_id: channel, sequence, log_time, publish_time: log_time };
-                if let Err(e) = writer.write_to_known_channel(&header, &data) {
-                    fail(format!("cannot write: {e}"));
-                    continue;
-                }
-                counters.written.fetch_add(1, Ordering::Relaxed);
+            };
+            if counters.stopped.load(Ordering::Relaxed) {
+                counters.dropped.fetch_add(1, Ordering::Relaxed);
+                continue;
             }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
+            let topic = record.topic();
+            let channel = match channels.get(topic) {
+                Some(&c) => c,
+                None => match schema::add_channel(&mut writer, topic) {
+                    Ok(c) => {
+                        channels.insert(topic, c);
+                        c
+                    }
+                    Err(e) => {
+                        fail(format!("cannot add channel {topic}: {e}"));
+                        continue;
+                    }
+                },
+            };
+            let Ok(data) = record.json() else { continue };
+            sequence = sequence.wrapping_add(1);
+            let header =
+                mcap::records::MessageHeader { channel_id: channel, sequence, log_time, publish_time: log_time };
+            if let Err(e) = writer.write_to_known_channel(&header, &data) {
+                fail(format!("cannot write: {e}"));
+                continue;
+            }
+            counters.written.fetch_add(1, Ordering::Relaxed);
         }
         if last_flush.elapsed() >= FLUSH_EVERY && !counters.stopped.load(Ordering::Relaxed) {
             last_flush = Instant::now();
