@@ -150,7 +150,13 @@ fn every_size_draws_without_panic_and_tiny_ones_say_so() {
             }
         }
     }
-    let _ = FULL_SIZE;
+    // At the full size every panel shows; a column less and they fold.
+    rig.console.help = false;
+    rig.console.panel = Panel::Overview;
+    let full = lines(&buffer(&mut rig, &keymap, FULL_SIZE.0, FULL_SIZE.1, COLOR)).concat();
+    assert!(full.contains("motors (counts)") && full.contains("cables:") && full.contains("left tip"));
+    let folded = lines(&buffer(&mut rig, &keymap, FULL_SIZE.0 - 1, FULL_SIZE.1, COLOR)).concat();
+    assert!(!folded.contains("motors (counts)") && folded.contains("left tip"));
 }
 
 #[test]

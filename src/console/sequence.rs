@@ -82,6 +82,9 @@ pub struct SequenceRun {
     /// Events already done.
     pub next_event: usize,
     pub tracking: Tracking,
+    /// For each plan point, the one before it on the same arm (the stream asks
+    /// a thousand times a second).
+    previous: Arc<Vec<Option<usize>>>,
 }
 
 /// Where the plan has an arm at one moment.
@@ -97,7 +100,11 @@ pub struct Place {
 
 impl SequenceRun {
     pub fn new(path: String, sequence: Sequence, plan: Plan, start: Vec<ArmShape>) -> Self {
+        let mut last: Vec<Option<usize>> = vec![None; start.len()];
+        let previous =
+            plan.points.iter().enumerate().map(|(i, p)| last.get_mut(p.arm).and_then(|l| l.replace(i))).collect();
         SequenceRun {
+            previous: Arc::new(previous),
             path,
             sequence: Arc::new(sequence),
             plan: Arc::new(plan),
@@ -126,7 +133,7 @@ impl SequenceRun {
         let i = points.partition_point(|p| p.time < time).min(points.len() - 1);
         let p = &points[i];
         // Its predecessor on the same arm, or where that arm started.
-        let before = points[..i].iter().rev().find(|q| q.arm == p.arm);
+        let before = self.previous.get(i).copied().flatten().map(|j| &points[j]);
         let (t0, s0) = match before {
             Some(q) => (q.time, q.shape),
             None => {
