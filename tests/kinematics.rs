@@ -187,7 +187,11 @@ proptest! {
         let measured = straight_lengths(arm) + from_counts(&motors, &to_counts(&motors, &changes));
         let (found, _) = shape_from_lengths(arm, &measured, &shape);
         let error = (tool_pose(arm, &found).translation.vector - tool_pose(arm, &shape).translation.vector).norm();
-        prop_assert!(error < 0.05, "tool {error} mm off through the encoders");
+        // Half a count is about 1 um of cable; the fit amplifies it by the
+        // tip's lever over the cables' radii (about 540 / 8 here), on nine cables.
+        let resolution = 0.5 / motors[0].counts_per_mm().abs();
+        let bound = resolution * 540.0 / 8.0 * 9.0;
+        prop_assert!(error < bound, "tool {error} mm off through the encoders (bound {bound} mm)");
     }
 
     #[test]

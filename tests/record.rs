@@ -40,6 +40,8 @@ async fn a_recorded_session_reports_its_cut_its_fault_and_its_refusal() {
     // A motor overheats.
     running.pack.lock().expect("pack").inject(4, errors::OVER_TEMPERATURE);
     live.until("the fault", 2.0, |c| c.pack.is_some_and(|t| t.state == PackState::Fault)).await;
+    // In fault the pack applies no setpoints: that is not a round trip growing.
+    live.for_a_while(1.2, |_| {}).await;
     let recorder = live.recorder.clone().expect("recording");
     live.quit().await;
     assert_eq!(recorder.view().dropped, 0);
@@ -62,6 +64,7 @@ async fn a_recorded_session_reports_its_cut_its_fault_and_its_refusal() {
     // ... and every other frame sent was a command: enable, and quitting's quick-stop.
     assert_eq!(r.link_stats.sent, setpoints + 2, "{:?}", r.link_stats);
     assert!(r.text().contains("planned against measured tip"));
+    assert!(r.link_stats.round_trip_ms.is_some_and(|ms| ms < 20.0), "{:?}", r.link_stats.round_trip_ms);
 
     // Replayed, the screens' state ends as the session did; nothing is sent.
     let last_setpoint = recording.records.iter().rev().find_map(|(_, r)| match r {

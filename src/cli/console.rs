@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, PartialEq, Args)]
 pub struct ConsoleArgs {
     /// The actuation pack: udp://HOST:PORT, serial:PATH@BAUD, or mock (the
     /// built-in simulated pack).
@@ -48,8 +48,9 @@ pub struct ConsoleArgs {
 impl Default for ConsoleArgs {
     /// What `tendon` with no command runs: the built-in mock pack, profile and keys.
     fn default() -> Self {
+        // As clap fills them in when no flag is given.
         ConsoleArgs {
-            link: None,
+            link: Some("mock".into()),
             profile: None,
             keymap: None,
             path: None,

@@ -33,9 +33,9 @@ pub fn run(args: &FkArgs) -> anyhow::Result<ExitCode> {
     let shape = shape_in_limits(arm, &parse_angles(&args.angles).context("--angles")?).context("--angles")?;
     let report = FkReport::new(&profile, arm, &shape)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        super::out(&(serde_json::to_string_pretty(&report)? + "\n"))?;
     } else {
-        print!("{}", report.text());
+        super::out(&report.text())?;
     }
     Ok(ExitCode::SUCCESS)
 }

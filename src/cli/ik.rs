@@ -112,9 +112,9 @@ pub fn run(args: &IkArgs) -> anyhow::Result<ExitCode> {
         result,
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        super::out(&(serde_json::to_string_pretty(&report)? + "\n"))?;
     } else {
-        print!("{}", text(&report));
+        super::out(&text(&report))?;
     }
     Ok(if solution.reached { ExitCode::SUCCESS } else { ExitCode::from(NOT_REACHED) })
 }

@@ -27,6 +27,11 @@ pub struct Cli {
     #[arg(long, global = true, value_name = "FILE")]
     pub log: Option<PathBuf>,
 
+    /// With no command, the console's own flags (`tendon --link ...` is
+    /// `tendon console --link ...`).
+    #[command(flatten)]
+    pub console: console::ConsoleArgs,
+
     #[command(subcommand)]
     pub command: Option<Command>,
 }
@@ -53,7 +58,8 @@ pub enum Command {
     /// Report on a recorded session: planned against measured tip path per
     /// stage, following errors, the link, faults and refusals.
     Report(recording::ReportArgs),
-    /// Validate robot profiles; exits non-zero if any is refused.
+    /// Validate robot profiles, key maps and sequences (with their preflight);
+    /// exits non-zero if any is refused.
     Check(check::CheckArgs),
     /// Print the robot's model at its home shape.
     State {
@@ -70,8 +76,11 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     if let Some(path) = &log {
         start_log(path)?;
     }
+    if cli.command.is_some() && cli.console != console::ConsoleArgs::default() {
+        anyhow::bail!("the console's flags (--link, --record, ...) go before no command, or after `tendon console`");
+    }
     match cli.command {
-        None => console::run(&console::ConsoleArgs::default(), log.as_deref()),
+        None => console::run(&cli.console, log.as_deref()),
         Some(Command::Console(args)) => console::run(&args, log.as_deref()),
         Some(Command::Fk(args)) => fk::run(&args),
         Some(Command::Ik(args)) => ik::run(&args),
@@ -81,6 +90,17 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Report(args)) => recording::run_report(&args),
         Some(Command::Replay(args)) => recording::run_replay(&args),
         Some(Command::State { profile }) => report::print_state(profile.as_deref()),
+    }
+}
+
+/// Write `text` to stdout. A reader that has gone (`tendon plan --json | head`)
+/// ends the output quietly, as it does for any Unix tool, instead of panicking.
+pub(crate) fn out(text: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    match stdout.write_all(text.as_bytes()).and_then(|()| stdout.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        other => other,
     }
 }
 

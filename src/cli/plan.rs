@@ -49,9 +49,9 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<ExitCode> {
     let sequence = Sequence::load(&args.file, &options)?;
     let plan = Planner::new(&profile).plan(&sequence);
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&to_json(&profile, &sequence, &plan))?);
+        super::out(&(serde_json::to_string_pretty(&to_json(&profile, &sequence, &plan))? + "\n"))?;
     } else {
-        print!("{}", summary(&profile, &sequence, &plan));
+        super::out(&summary(&profile, &sequence, &plan))?;
     }
     if let Some(out) = &args.csv {
         write_csv(&profile, &sequence, &plan, out).with_context(|| format!("cannot write {}", out.display()))?;
@@ -67,12 +67,13 @@ pub fn summary(profile: &Profile, sequence: &Sequence, plan: &Plan) -> String {
     for f in &plan.failures {
         s += &format!("  {f}\n");
     }
+    let plural = |n: usize, one: &str, many: &str| format!("{n} {}", if n == 1 { one } else { many });
     s += &format!(
-        "  {} stages, {} waypoints solved (+{} inserted to keep to the path), {} points, {:.1} s in all\n",
-        sequence.stages.len(),
-        plan.waypoints,
+        "  {}, {} solved (+{} inserted to keep to the path), {}, {:.1} s in all\n",
+        plural(sequence.stages.len(), "stage", "stages"),
+        plural(plan.waypoints, "waypoint", "waypoints"),
         plan.inserted,
-        plan.points.len(),
+        plural(plan.points.len(), "point", "points"),
         plan.total_time
     );
     s += &format!(

@@ -47,9 +47,9 @@ pub fn run_replay(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
 pub fn run_report(args: &ReportArgs) -> anyhow::Result<ExitCode> {
     let r = report(&args.file)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        super::out(&(serde_json::to_string_pretty(&r)? + "\n"))?;
     } else {
-        print!("{}", r.text());
+        super::out(&r.text())?;
     }
     Ok(ExitCode::SUCCESS)
 }

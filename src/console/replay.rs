@@ -93,6 +93,8 @@ impl Replay {
                 break;
             }
             self.cursor += 1;
+            // Messages carry the recording's own time.
+            console.now = time.saturating_sub(self.start) as f64 * 1e-9;
             match record {
                 Record::Setpoint(s) => {
                     for (c, &p) in console.commanded.iter_mut().zip(&s.positions) {
@@ -102,10 +104,7 @@ impl Replay {
                     moved = true;
                 }
                 Record::Telemetry(t) => console.telemetry(telemetry(t)),
-                Record::Log(l) => {
-                    console.now = l.console_time_s;
-                    console.say(l.text.clone());
-                }
+                Record::Log(l) => console.say(l.text.clone()),
                 Record::Action(a) => console.say(format!("operator pressed {} ({})", a.key, a.action)),
                 Record::Link(l) => {
                     let stats = &mut console.link.stats;
@@ -132,8 +131,7 @@ impl Replay {
                 let Some(lengths) = console.commanded_lengths(i) else { continue };
                 let arm = &console.profile.arms[i];
                 let (shape, _) = shape_from_lengths(arm, &lengths, &console.arms[i].shape);
-                console.arms[i].shape = shape;
-                console.arms[i].target = Target::from_pose(&tool_pose(arm, &shape));
+                console.arms[i].accept(shape, Target::from_pose(&tool_pose(arm, &shape)));
             }
         }
     }

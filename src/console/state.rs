@@ -73,7 +73,7 @@ pub struct ArmState {
 }
 
 impl ArmState {
-    fn accept(&mut self, shape: ArmShape, target: Target) {
+    pub(crate) fn accept(&mut self, shape: ArmShape, target: Target) {
         for i in 0..SECTIONS {
             // A straight section has no phi to follow: keep the last one.
             if shape.theta(i) > 1e-9 {
@@ -475,7 +475,7 @@ impl Console {
                 match plan.failures.first() {
                     Some(f) => self.say(format!("preflight FAILED, the sequence will not run: {f}")),
                     None => self.say(format!(
-                        "loaded {path}: preflight passed, {} waypoints, {:.1} s; press {} to run, {} to step",
+                        "loaded {path}: preflight passed, {} waypoints, {:.1} s; {} runs, {} steps",
                         plan.waypoints,
                         plan.total_time,
                         self.key(Action::RunPause),

@@ -177,7 +177,7 @@ fn sequence_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Them
         }
         None => lines.push(Line::styled(
             format!(
-                "preflight passed: {} waypoints (+{} added), cut within {:.3} mm",
+                "preflight passed: {} waypoints (+{}), cut within {:.3} mm",
                 plan.waypoints, plan.inserted, plan.max_cut_deviation
             ),
             theme.good(),
@@ -303,7 +303,9 @@ fn status_line<'a>(console: &'a Console, theme: &Theme) -> Paragraph<'a> {
 fn message_line<'a>(console: &'a Console, keymap: &Keymap, theme: &Theme) -> Paragraph<'a> {
     let help = keymap.keys_for(Action::Help).first().map(|k| format!("  [{k}: help]")).unwrap_or_default();
     let stop = keymap.keys_for(Action::Stop).first().map(|k| format!("[{k}: STOP]")).unwrap_or_default();
-    let (text, style) = match (console.log.back(), console.blocked()) {
+    // A replay sends nothing: what would stop the robot does not apply.
+    let blocked = if console.banner.is_some() { None } else { console.blocked() };
+    let (text, style) = match (console.log.back(), blocked) {
         (Some((t, m)), _) if console.now - t < 5.0 => (m.clone(), message_style(m, theme)),
         (_, Some(reason)) => (reason, theme.warn()),
         (Some((_, m)), None) => (m.clone(), theme.dim()),

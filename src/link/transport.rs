@@ -106,6 +106,8 @@ pub struct Link {
     buffer: Vec<u8>,
     /// Send times of the latest setpoints, by sequence, for the round trip.
     sent_times: Vec<(u32, Instant)>,
+    /// The setpoint the pack last reported applied.
+    last_applied: u32,
 }
 
 /// Setpoints remembered for the round-trip time: a second's worth at 1 kHz.
@@ -121,6 +123,7 @@ impl Link {
             last_received: None,
             buffer: Vec::with_capacity(2 * MAX_FRAME),
             sent_times: vec![(0, Instant::now()); SENT_TIMES],
+            last_applied: 0,
         }
     }
 
@@ -214,10 +217,16 @@ impl Link {
                     }
                     let now = Instant::now();
                     self.last_received = Some(now);
+                    // Timed only when the pack reports a newer setpoint applied: a
+                    // disarmed pack keeps reporting the last one, whose age is not a
+                    // round trip.
                     if let Message::Telemetry(t) = &frame.message
-                        && let Some(sent) = self.sent_at(t.last_setpoint)
+                        && t.last_setpoint != self.last_applied
                     {
-                        self.stats.record_round_trip((now - sent).as_secs_f64());
+                        self.last_applied = t.last_setpoint;
+                        if let Some(sent) = self.sent_at(t.last_setpoint) {
+                            self.stats.record_round_trip((now - sent).as_secs_f64());
+                        }
                     }
                     return Ok(frame);
                 }
