@@ -26,6 +26,20 @@ impl Motor {
         counts as f64 / self.counts_per_mm()
     }
 
+    /// The motor positions at the ends of its travel, (lowest, highest), each
+    /// rounded towards zero so that it is itself within travel.
+    pub fn travel_counts(&self) -> (i64, i64) {
+        let inside = |mm: f64| (mm * self.counts_per_mm()).trunc() as i64;
+        let (a, b) = (inside(self.travel[0]), inside(self.travel[1]));
+        (a.min(b), a.max(b))
+    }
+
+    /// The motor position for a cable length change, held within travel.
+    pub fn counts_within(&self, change_mm: f64) -> i64 {
+        let (low, high) = self.travel_counts();
+        self.counts(change_mm).clamp(low, high)
+    }
+
     /// Whether a cable length change lies within the motor's travel.
     pub fn within_travel(&self, change_mm: f64) -> bool {
         (self.travel[0]..=self.travel[1]).contains(&change_mm)

@@ -45,24 +45,6 @@ pub struct ConsoleArgs {
     pub timeout_ms: u64,
 }
 
-impl Default for ConsoleArgs {
-    /// What `tendon` with no command runs: the built-in mock pack, profile and keys.
-    fn default() -> Self {
-        // As clap fills them in when no flag is given.
-        ConsoleArgs {
-            link: Some("mock".into()),
-            profile: None,
-            keymap: None,
-            path: None,
-            record: None,
-            no_record: false,
-            no_color: false,
-            rate: 1000.0,
-            timeout_ms: 250,
-        }
-    }
-}
-
 /// Where diagnostics go by default: the user's state directory.
 pub fn default_log() -> Option<PathBuf> {
     let dir = dirs::state_dir().or_else(dirs::data_local_dir)?.join("tendon");

@@ -76,7 +76,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     if let Some(path) = &log {
         start_log(path)?;
     }
-    if cli.command.is_some() && cli.console != console::ConsoleArgs::default() {
+    // The defaults come from the flags' own declarations: the same parse with none given.
+    let defaults = Cli::try_parse_from(["tendon"]).map(|d| d.console).ok();
+    if cli.command.is_some() && defaults.as_ref() != Some(&cli.console) {
         anyhow::bail!("the console's flags (--link, --record, ...) go before no command, or after `tendon console`");
     }
     match cli.command {

@@ -722,15 +722,14 @@ impl Console {
             for c in 0..CABLES {
                 let m = motors[c];
                 // Never beyond travel, whatever the solver said.
-                let mm = change[c].clamp(m.travel[0], m.travel[1]);
-                goal[usize::from(m.id) - 1] = m.counts(mm) as i32;
+                goal[usize::from(m.id) - 1] = m.counts_within(change[c]) as i32;
             }
         }
         if let Some(g) = &self.profile.gripper
             && let Some(m) = self.profile.motor(g.motor)
         {
             let mm = if self.gripper_closed { g.closed } else { g.open };
-            goal[usize::from(g.motor) - 1] = m.counts(mm.clamp(m.travel[0], m.travel[1])) as i32;
+            goal[usize::from(g.motor) - 1] = m.counts_within(mm) as i32;
         }
         goal
     }
@@ -760,10 +759,7 @@ impl Console {
         // a sequence asked for, no setpoint leaves a motor's travel.
         for (i, position) in self.commanded.iter_mut().enumerate() {
             let Some(m) = self.profile.motor((i + 1) as u8) else { continue };
-            // Rounded towards zero, so that the end count is itself within travel.
-            let inside = |mm: f64| (mm * m.counts_per_mm()).trunc() as i64;
-            let (a, b) = (inside(m.travel[0]), inside(m.travel[1]));
-            let (low, high) = (a.min(b), a.max(b));
+            let (low, high) = m.travel_counts();
             *position = i64::from(*position).clamp(low, high) as i32;
         }
         let rpm = if moving && self.spindle_on { self.spindle_rpm } else { 0.0 };

@@ -436,9 +436,8 @@ impl Run<'_, '_> {
         let length = (b.target.position - a.target.position).norm();
         let mut before = cable_lengths(arm, &a.shape);
         // A pure turn has no length to feed along: it goes at the cables' limits.
-        let cable_time = (0..CABLES)
-            .map(|c| (cable_lengths(arm, &b.shape)[c] - before[c]).abs() / motors[c].speed_limit)
-            .fold(0.0, f64::max);
+        let end = cable_lengths(arm, &b.shape);
+        let cable_time = (0..CABLES).map(|c| (end[c] - before[c]).abs() / motors[c].speed_limit).fold(0.0, f64::max);
         let duration = if length > 1e-9 { length / feed } else { cable_time };
         let dt = duration / n as f64;
         for j in 1..=n {

@@ -38,6 +38,7 @@ pub mod topic {
     pub const LINK: &str = "/tendon/link";
     pub const PLAN: &str = "/tendon/plan";
     pub const RUN: &str = "/tendon/run";
+    pub const ALL: [&str; 8] = [SESSION, SETPOINT, TELEMETRY, ACTION, LOG, LINK, PLAN, RUN];
 }
 
 /// Once, first: what the session ran with.

@@ -109,17 +109,7 @@ pub fn report(path: &Path) -> Result<Report, ReadError> {
         move || {
             let mut batch = Vec::with_capacity(4096);
             let truncated = stream_raw(&path, |topic, time, data| {
-                let topic = match topic {
-                    topic::SESSION => topic::SESSION,
-                    topic::SETPOINT => topic::SETPOINT,
-                    topic::TELEMETRY => topic::TELEMETRY,
-                    topic::ACTION => topic::ACTION,
-                    topic::LOG => topic::LOG,
-                    topic::LINK => topic::LINK,
-                    topic::PLAN => topic::PLAN,
-                    topic::RUN => topic::RUN,
-                    _ => return,
-                };
+                let Some(&topic) = topic::ALL.iter().find(|t| **t == topic) else { return };
                 // Setpoints are only counted: their bytes need not travel.
                 let data = if topic == topic::SETPOINT { Vec::new() } else { data.to_vec() };
                 batch.push((topic, time, data));
@@ -195,6 +185,8 @@ pub fn report(path: &Path) -> Result<Report, ReadError> {
                     let text = l.text;
                     if text.contains("refused") || text.starts_with("cannot") || text.contains("FAILED") {
                         r.refusals.push(Event { time_s: at, what: text });
+                    } else if text.starts_with("the pack reports a fault") {
+                        // Already listed, with its motors, from the telemetry.
                     } else if text.contains("fault") || text.starts_with("STOP") || text.contains("halted") {
                         r.faults.push(Event { time_s: at, what: text });
                     }
