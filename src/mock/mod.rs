@@ -51,8 +51,8 @@ pub struct PackConfig {
 
 impl PackConfig {
     /// Axes from the profile's motor map: travel and speed from its limits (the
-    /// drive itself may run 50% faster than the console is allowed to ask), an
-    /// acceleration that reaches that speed in 0.1 s, a 5 ms loop, a following
+    /// drive itself may run 50% faster than the console is allowed to ask, and
+    /// ramp 50% harder than the profile's acceleration), a 5 ms loop, a following
     /// limit of 2 mm of cable, 1 count of encoder noise.
     pub fn from_profile(profile: &Profile) -> Self {
         let axes = std::array::from_fn(|i| {
@@ -81,7 +81,7 @@ impl PackConfig {
             AxisModel {
                 travel,
                 max_speed,
-                max_accel: max_speed / 0.1,
+                max_accel: 1.5 * m.accel_limit * per_mm,
                 lag: 0.005,
                 following_limit: 2.0 * per_mm,
                 noise: 1.0,

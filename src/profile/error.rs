@@ -63,6 +63,7 @@ pub enum Problem {
     MotorUnused { motor: i64 },
     NotADirection { value: i64 },
     TravelExcludesStraight { min: f64, max: f64 },
+    TravelBeyondCounts { counts: f64, max: f64 },
     HoleOutsideDisk { reach_mm: f64, disk_radius_mm: f64, section: usize },
     HolesOverlap { other: String, section: usize, distance_mm: f64, minimum_mm: f64 },
     DisksTouch { per_segment_deg: f64, touch_deg: f64, segments: i64 },
@@ -110,6 +111,10 @@ impl fmt::Display for Problem {
             TravelExcludesStraight { min, max } => write!(
                 f,
                 "is [{min}, {max}] mm; it must run from a negative minimum to a positive maximum, because 0 is the zero pose (the straight arm)"
+            ),
+            TravelBeyondCounts { counts, max } => write!(
+                f,
+                "reaches {counts:.0} encoder counts, beyond the {max:.0} a motor position can hold; shorten the travel, or check counts_per_rev and drum_radius_mm"
             ),
             HoleOutsideDisk { reach_mm, disk_radius_mm, section } => write!(
                 f,

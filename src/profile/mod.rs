@@ -125,6 +125,9 @@ pub struct Motor {
     pub travel: [f64; 2],
     /// Largest cable speed, mm/s.
     pub speed_limit: f64,
+    /// Largest cable acceleration, mm/s^2: what the console plans every move
+    /// within, and no more than the pack's own ramp.
+    pub accel_limit: f64,
 }
 
 #[derive(Debug, Clone)]

@@ -73,6 +73,7 @@ pub struct RawMotor {
     pub direction: Spanned<i64>,
     pub travel_mm: Spanned<[f64; 2]>,
     pub speed_mm_s: Spanned<f64>,
+    pub accel_mm_s2: Spanned<f64>,
 }
 
 #[derive(Debug, Deserialize)]

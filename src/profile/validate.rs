@@ -3,6 +3,7 @@
 
 use super::raw::{RawArm, RawFrame, RawGripper, RawMotor, RawProfile, RawSection, RawSpindle, RawTool};
 use super::{Arm, Cable, Gripper, Invalid, Motor, MotorId, Problem, Profile, ProfileError, Section, Spindle, Tool};
+use crate::link::protocol::MOTORS;
 use crate::math::{Pose, Rotation, Vec3, rad};
 use crate::shape::{ArmShape, CABLES_PER_SECTION, SECTION_NAMES, SECTIONS};
 use nalgebra::Translation3;
@@ -132,7 +133,8 @@ fn motors(c: &mut Checker, raw: &Spanned<Vec<Spanned<RawMotor>>>) -> Vec<Motor> 
     let mut motors: Vec<Motor> = Vec::new();
     for raw_motor in raw.get_ref() {
         let m = raw_motor.get_ref();
-        let id = c.integer_within(&m.id, "motors / id", 1, i64::from(MotorId::MAX), "") as MotorId;
+        // Ids index the pack's position array (docs/protocol.md): 1 to 19.
+        let id = c.integer_within(&m.id, "motors / id", 1, MOTORS as i64, "") as MotorId;
         let field = |key: &str| format!("motor {id} / {key}");
         if motors.iter().any(|other| other.id == id) {
             c.refuse(m.id.span(), &field("id"), Problem::DuplicateMotorId { motor: i64::from(id) });
@@ -151,6 +153,14 @@ fn motors(c: &mut Checker, raw: &Spanned<Vec<Spanned<RawMotor>>>) -> Vec<Motor> 
             c.refuse(m.travel_mm.span(), &field("travel_mm"), problem);
         }
         let speed_limit = c.positive(&m.speed_mm_s, &field("speed_mm_s"), "mm/s");
+        let accel_limit = c.positive(&m.accel_mm_s2, &field("accel_mm_s2"), "mm/s^2");
+        // Positions travel as i32 counts on the wire: the travel must fit.
+        let per_mm = f64::from(counts_per_rev) / (std::f64::consts::TAU * drum_radius);
+        let widest = travel[0].abs().max(travel[1].abs()) * per_mm;
+        if widest.is_finite() && widest > f64::from(i32::MAX) {
+            let problem = Problem::TravelBeyondCounts { counts: widest, max: f64::from(i32::MAX) };
+            c.refuse(m.travel_mm.span(), &field("travel_mm"), problem);
+        }
         motors.push(Motor {
             id,
             drum_radius,
@@ -158,6 +168,7 @@ fn motors(c: &mut Checker, raw: &Spanned<Vec<Spanned<RawMotor>>>) -> Vec<Motor> 
             direction: direction.signum() as f64,
             travel,
             speed_limit,
+            accel_limit,
         });
     }
     motors
