@@ -1,19 +1,21 @@
 //! From a key event to the first setpoint frame that carries its effect, on
-//! the wire: the console's real link loop (`drive`) over UDP loopback, keys
-//! through `press` as the terminal loop hands them over, and at the other end
-//! a wire-level pack (the mock's simulation behind a plain UDP socket) that
-//! timestamps every setpoint as it arrives.
+//! the wire, and the stream's steadiness while jogs are solved: the console's
+//! real controller (its own thread and runtime) over UDP loopback, keys sent
+//! as the terminal sends them, and at the other end a wire-level pack (the
+//! mock's simulation behind a plain UDP socket) that timestamps every setpoint
+//! as it arrives.
 //!
-//! Each sample waits for the arm to settle, waits a pseudo-random part of a
-//! setpoint period (so that keys land at every phase of the 1 kHz tick),
+//! Latency: each sample waits for the arm to settle, waits a pseudo-random part
+//! of a setpoint period (so that keys land at every phase of the 1 kHz tick),
 //! presses a 1 mm jog and times the first datagram whose positions differ.
-//! Prints percentiles; criterion has no p99.
+//! Jitter: 3000 random 5 mm jogs of the left arm near the right one (the solver
+//! at its slowest, with the clearance rows active), and the spread of the
+//! intervals between setpoints meanwhile. Prints percentiles; criterion has no p99.
 
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tendon::console::keymap::Keymap;
-use tendon::console::run::{Session, Shared, drive, lock};
+use tendon::console::run::{Input, Settings, start};
 use tendon::console::state::Console;
 use tendon::link::protocol::{MOTORS, Message, decode, encode};
 use tendon::link::transport::{Address, Link};
@@ -23,6 +25,7 @@ use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 
 const SAMPLES: usize = 400;
+const JOGS: usize = 3000;
 
 /// The pack's end: every setpoint's arrival time and positions go to `arrivals`.
 async fn pack(socket: UdpSocket, mut pack: Pack, arrivals: mpsc::UnboundedSender<(Instant, [i32; MOTORS])>) {
@@ -66,19 +69,20 @@ fn main() {
         let address = Address::Udp(socket.local_addr().expect("bound").to_string());
         let (arrivals_tx, mut arrivals) = mpsc::unbounded_channel();
         tokio::spawn(pack(socket, Pack::new(PackConfig::from_profile(&profile)), arrivals_tx));
-        let link = Link::open(&address).await.expect("loopback");
-        let shared: Shared = Arc::new(Mutex::new(Console::new(profile)));
-        let (commands, outgoing) = mpsc::unbounded_channel();
-        tokio::spawn(drive(link, shared.clone(), outgoing, None, Duration::from_millis(1), Duration::from_millis(250)));
-        let session = Session { shared: shared.clone(), commands, recorder: None };
-        let key = |code| KeyEvent::new(code, KeyModifiers::NONE);
+        let settings = Settings { period: Duration::from_millis(1), timeout: Duration::from_millis(250), keymap };
+        let handle =
+            start(Console::new(profile), settings, None, move || async move { Ok((Link::open(&address).await?, ())) })
+                .expect("the controller starts");
+        let press = |code, modifiers| {
+            handle.send(Input::Key(KeyEvent::new(code, modifiers)));
+        };
 
         tokio::time::sleep(Duration::from_millis(200)).await;
-        session.press(&keymap, &KeyEvent::new(KeyCode::Char('A'), KeyModifiers::SHIFT));
+        press(KeyCode::Char('A'), KeyModifiers::SHIFT);
         tokio::time::sleep(Duration::from_millis(100)).await;
         // Bend a little first: a straight arm at full reach can only come in.
         for _ in 0..5 {
-            session.press(&keymap, &key(KeyCode::PageDown));
+            press(KeyCode::PageDown, KeyModifiers::NONE);
         }
         let mut latencies = Vec::with_capacity(SAMPLES);
         let mut refused = 0;
@@ -96,27 +100,28 @@ fn main() {
             phase ^= phase >> 7;
             phase ^= phase << 17;
             // Spun, not slept: tokio's timer has millisecond steps, which would
-            // line every key up with the stream's own tick. This future runs on
-            // the calling thread, not on a worker the stream needs.
+            // line every key up with the stream's own tick.
             let until = Instant::now() + Duration::from_micros(phase % 1000);
             while Instant::now() < until {
                 std::hint::spin_loop();
             }
             while arrivals.try_recv().is_ok() {}
-            let before = lock(&shared).arms[0].target;
             let code = if i % 2 == 0 { KeyCode::Right } else { KeyCode::Left };
             let pressed = Instant::now();
-            session.press(&keymap, &key(code));
-            if lock(&shared).arms[0].target == before {
-                refused += 1;
-                continue;
-            }
-            loop {
-                let (at, positions) = arrivals.recv().await.expect("the pack runs");
+            press(code, KeyModifiers::NONE);
+            // A refused jog changes nothing: give it 100 ms.
+            let moved = loop {
+                let Ok(Some((at, positions))) = tokio::time::timeout(Duration::from_millis(100), arrivals.recv()).await
+                else {
+                    break None;
+                };
                 if at > pressed && positions != last {
-                    latencies.push((at - pressed).as_secs_f64() * 1e3);
-                    break;
+                    break Some(at);
                 }
+            };
+            match moved {
+                Some(at) => latencies.push((at - pressed).as_secs_f64() * 1e3),
+                None => refused += 1,
             }
         }
         latencies.sort_by(f64::total_cmp);
@@ -128,6 +133,54 @@ fn main() {
             percentile(&latencies, 0.9),
             percentile(&latencies, 0.99),
             latencies.last().copied().unwrap_or(f64::NAN)
+        );
+
+        // Jitter: the left arm towards the right one, then random 5 mm jogs.
+        press(KeyCode::Char(']'), KeyModifiers::NONE);
+        for _ in 0..12 {
+            press(KeyCode::Right, KeyModifiers::NONE);
+        }
+        tokio::time::sleep(Duration::from_secs(3)).await;
+        while arrivals.try_recv().is_ok() {}
+        let keys = [KeyCode::Right, KeyCode::Left, KeyCode::Up, KeyCode::Down, KeyCode::PageUp, KeyCode::PageDown];
+        let mut intervals = Vec::with_capacity(JOGS * 4);
+        let mut last_at: Option<Instant> = None;
+        let mut rng: u64 = 0x2545_F491_4F6C_DD1D;
+        let started = Instant::now();
+        for _ in 0..JOGS {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            press(keys[(rng % keys.len() as u64) as usize], KeyModifiers::NONE);
+            // About one jog per setpoint: more than any operator, and the
+            // solver is kept busy all the while.
+            let until = Instant::now() + Duration::from_micros(1000);
+            while Instant::now() < until {
+                while let Ok((at, _)) = arrivals.try_recv() {
+                    if let Some(l) = last_at {
+                        intervals.push((at - l).as_secs_f64() * 1e3);
+                    }
+                    last_at = Some(at);
+                }
+                tokio::task::yield_now().await;
+            }
+        }
+        let elapsed = started.elapsed().as_secs_f64();
+        let snapshot = handle.settled(Duration::from_secs(5));
+        let solves = snapshot.console.solve.map_or(0, |s| s.iterations);
+        let mut deviation: Vec<f64> = intervals.iter().map(|i| (i - 1.0).abs()).collect();
+        deviation.sort_by(f64::total_cmp);
+        intervals.sort_by(f64::total_cmp);
+        println!(
+            "stream tick while {JOGS} 5 mm jogs were solved near the other arm ({:.1} s, {} setpoints, last solve \
+             {solves} iterations): interval p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; jitter |interval - 1 ms| \
+             p99 {:.3} ms",
+            elapsed,
+            intervals.len() + 1,
+            percentile(&intervals, 0.5),
+            percentile(&intervals, 0.99),
+            intervals.last().copied().unwrap_or(f64::NAN),
+            percentile(&deviation, 0.99),
         );
     });
 }

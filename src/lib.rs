@@ -13,6 +13,7 @@ pub mod kinematics;
 pub mod link;
 pub mod math;
 pub mod mock;
+pub mod motion;
 pub mod motors;
 pub mod path;
 pub mod profile;

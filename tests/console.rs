@@ -3,12 +3,11 @@
 //! refused steps leave the target; nothing moves while disarmed; stop stops.
 
 use tendon::console::action::Action;
-use tendon::console::state::Effect;
 use tendon::link::protocol::{Command, Message, PackState};
 use tendon::profile::Profile;
 
 mod common;
-use common::{Rig, per_ms};
+use common::{Rig, most_counts};
 
 #[test]
 fn nothing_moves_while_disarmed() {
@@ -26,7 +25,7 @@ fn nothing_moves_while_disarmed() {
 fn a_jog_moves_the_target_and_through_the_pack_the_measured_motors() {
     let mut rig = Rig::new();
     rig.run(0.01);
-    assert_eq!(rig.act(Action::Arm), vec![Effect::Send(Message::command(Command::Enable, 0))]);
+    assert_eq!(rig.act(Action::Arm), vec![Message::command(Command::Enable, 0)]);
     rig.run(0.05);
     assert_eq!(rig.measured().state, PackState::Armed);
     // Bend the left arm a little: 5 mm steps in -z then x.
@@ -56,7 +55,7 @@ fn setpoints_never_jump_and_never_leave_travel() {
         let s = rig.console.setpoint(0.001);
         for (i, (&now, &before)) in s.positions.iter().zip(&last).enumerate() {
             let Some(m) = profile.motor((i + 1) as u8) else { continue };
-            assert!(f64::from((now - before).abs()) <= per_ms(m), "motor {} jumped", i + 1);
+            assert!(f64::from((now - before).abs()) <= most_counts(m, 0.001), "motor {} jumped", i + 1);
             assert!(m.within_travel(m.change_mm(i64::from(now))), "motor {} beyond travel", i + 1);
         }
         last = s.positions;
@@ -79,14 +78,14 @@ fn stop_halts_every_motor_within_one_telemetry_period() {
     let mut rig = Rig::armed();
     rig.bend(1);
     rig.run(0.2);
-    assert_eq!(rig.act(Action::Stop), vec![Effect::Send(Message::command(Command::QuickStop, 0))]);
+    assert_eq!(rig.act(Action::Stop), vec![Message::command(Command::QuickStop, 0)]);
     assert!(!rig.console.armed);
     rig.run(0.001);
     assert_ne!(rig.measured().state, PackState::Armed, "the pack did not stop within 1 ms");
-    // The console holds from now on.
-    let held = rig.console.commanded;
+    // The console holds from now on: no setpoint enables motion.
+    rig.wire.clear();
     rig.run(0.2);
-    assert_eq!(rig.console.commanded, held);
+    assert!(rig.wire.iter().all(|s| s.flags == 0), "a setpoint enabled motion after the stop");
 }
 
 #[test]
@@ -117,7 +116,7 @@ fn arming_again_starts_from_where_the_motors_are() {
         let Some(motor) = profile.motor((i + 1) as u8) else { continue };
         // One millisecond's motion, and the encoder's noise.
         assert!(
-            f64::from((c - m.position).abs()) <= per_ms(motor) + 2.0,
+            f64::from((c - m.position).abs()) <= most_counts(motor, 0.001) + 2.0,
             "motor {} jumps from {} to {c}",
             i + 1,
             m.position
@@ -128,42 +127,39 @@ fn arming_again_starts_from_where_the_motors_are() {
 proptest::proptest! {
     #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
 
-    /// Any sequence of keys (quit aside), at any pace: every setpoint stays
-    /// within every motor's travel and moves no faster than its speed limit.
+    /// Any sequence of keys (quit aside), at any pace: every setpoint on the
+    /// wire stays within every motor's travel, and no motor moves faster than
+    /// its speed limit over one tick or over 20.
     #[test]
     fn no_key_sequence_sends_a_setpoint_outside_the_limits(
         keys in proptest::collection::vec((0..Action::ALL.len(), 1usize..30), 1..40)
     ) {
         let mut rig = Rig::armed();
         let profile = Profile::builtin().expect("valid");
-        let mut last = rig.console.commanded;
+        rig.wire.clear();
         for (index, pause_ms) in keys {
             let action = Action::ALL[index];
             if action == Action::Quit {
                 continue;
             }
-            let was_armed = rig.console.armed;
             rig.act(action);
-            if action == Action::Arm && !was_armed && rig.console.armed {
-                // Arming starts from where the motors are, not from the last command.
-                last = rig.measured().motors.map(|m| m.position);
+            rig.run(pause_ms as f64 * 0.001);
+        }
+        for s in &rig.wire {
+            for m in &profile.motors {
+                let p = s.positions[usize::from(m.id) - 1];
+                proptest::prop_assert!(m.within_travel(m.change_mm(i64::from(p))), "motor {} beyond travel", m.id);
             }
-            for _ in 0..pause_ms {
-                rig.run(0.001);
-                let now = rig.console.commanded;
-                for (i, (&p, &before)) in now.iter().zip(&last).enumerate() {
-                    let Some(m) = profile.motor((i + 1) as u8) else { continue };
-                    proptest::prop_assert!(m.within_travel(m.change_mm(i64::from(p))), "motor {} beyond travel", i + 1);
-                    proptest::prop_assert!(f64::from((p - before).abs()) <= per_ms(m), "motor {} jumped {} -> {p} (limit {})", i + 1, before, per_ms(m));
-                }
-                last = now;
-            }
+        }
+        for window in [1, 20] {
+            let fast = common::overspeed(&profile, &rig.wire, window);
+            proptest::prop_assert!(fast.is_none(), "over {} ms: {:?}", window, fast);
         }
     }
 }
 
 #[test]
-fn arming_onto_telemetry_far_outside_travel_still_commands_within_it() {
+fn arming_onto_telemetry_outside_travel_is_refused_with_the_motor() {
     // A broken pack reports every motor at the end of its counter range.
     let mut rig = Rig::new();
     rig.run(0.01);
@@ -172,11 +168,12 @@ fn arming_onto_telemetry_far_outside_travel_still_commands_within_it() {
         m.position = if i % 2 == 0 { i32::MAX } else { i32::MIN };
     }
     rig.console.telemetry(t);
-    rig.console.act(Action::Arm);
-    let profile = Profile::builtin().expect("valid");
+    let sent = rig.act(Action::Arm);
+    assert!(sent.is_empty(), "arming was sent: {sent:?}");
+    assert!(!rig.console.armed && rig.console.arming.is_none());
+    let (_, last) = rig.console.log.back().expect("a message");
+    assert!(last.starts_with("cannot arm: motor 1 reports 2147483647 counts"), "{last}");
+    assert!(last.contains("outside its travel of -40 to +40 mm"), "{last}");
     let s = rig.console.setpoint(0.001);
-    for (i, &p) in s.positions.iter().enumerate() {
-        let Some(m) = profile.motor((i + 1) as u8) else { continue };
-        assert!(m.within_travel(m.change_mm(i64::from(p))), "motor {} commanded to {p}", i + 1);
-    }
+    assert_eq!(s.flags, 0, "nothing is enabled");
 }

@@ -1,104 +1,72 @@
-//! The console's link loop (`drive`) on tokio against the in-process mock pack,
-//! with keys going through `press` as the terminal loop sends them: a jog reaches
-//! the motors; losing the pack disarms within the timeout and nothing moves
-//! until the operator arms again.
+//! The console's controller (its own thread and runtime) against the
+//! in-process mock pack, with keys sent as the terminal sends them: a jog
+//! reaches the motors; losing the pack disarms within the timeout and nothing
+//! moves until the operator arms again; the file prompt keeps its keys; the
+//! recording holds what was said when it was said.
 
-use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
-use std::sync::{Arc, Mutex};
+mod common;
+use common::live::Live;
+use crossterm::event::{KeyCode, KeyModifiers};
 use std::time::{Duration, Instant};
-use tendon::console::keymap::Keymap;
-use tendon::console::run::{Session, Shared, drive, lock};
-use tendon::console::state::Console;
 use tendon::link::protocol::PackState;
 use tendon::mock::serve::{Impairments, in_process};
 use tendon::mock::{Pack, PackConfig};
 use tendon::profile::Profile;
-use tendon::record::{QUEUE, Record, Recorder, SessionRecord};
-use tokio::sync::mpsc;
+use tendon::record::Record;
 
 const TIMEOUT: Duration = Duration::from_millis(250);
 
-async fn until(what: &str, seconds: f64, shared: &Shared, done: impl Fn(&Console) -> bool) {
-    let start = Instant::now();
-    while !done(&lock(shared)) {
-        assert!(
-            start.elapsed().as_secs_f64() < seconds,
-            "{what} did not happen in {seconds} s: {:?}",
-            lock(shared).log
-        );
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
-}
-
-fn key(code: KeyCode, modifiers: KeyModifiers) -> KeyEvent {
-    KeyEvent::new(code, modifiers)
+fn recording(name: &str) -> std::path::PathBuf {
+    let file = std::env::temp_dir().join(format!("tendon-loop-{}-{name}.mcap", std::process::id()));
+    let _ = std::fs::remove_file(&file);
+    file
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn keys_reach_the_motors_and_a_lost_pack_disarms_the_console() {
     let profile = Profile::builtin().expect("valid");
-    let keymap = Keymap::builtin().expect("valid");
     let (link, running) = in_process(Pack::new(PackConfig::from_profile(&profile)), Impairments::default());
-    let shared: Shared = Arc::new(Mutex::new(Console::new(profile)));
-    let (commands, outgoing) = mpsc::unbounded_channel();
-    let file = std::env::temp_dir().join(format!("tendon-loop-{}.mcap", std::process::id()));
-    let about = SessionRecord {
-        version: "test".into(),
-        link: "mock".into(),
-        profile_source: "built-in".into(),
-        profile_toml: String::new(),
-    };
-    let recorder = Arc::new(Recorder::start(&file, about, QUEUE).expect("a recording"));
-    let session = Session { shared: shared.clone(), commands, recorder: Some(recorder.clone()) };
-    let stream =
-        tokio::spawn(drive(link, shared.clone(), outgoing, Some(recorder.clone()), Duration::from_millis(1), TIMEOUT));
-
-    until("first telemetry", 2.0, &shared, |c| c.pack.is_some()).await;
-    assert!(!session.press(&keymap, &key(KeyCode::Char('A'), KeyModifiers::SHIFT)));
-    until("arming", 2.0, &shared, |c| c.pack.is_some_and(|t| t.state == PackState::Armed)).await;
-    let z = lock(&shared).arms[0].target.position.z;
+    let file = recording("keys");
+    let mut live = Live::start(link, 1000.0, Some(&file));
+    live.until("first telemetry", 2.0, |c| c.pack.is_some()).await;
+    assert!(!live.char('A'));
+    live.until("arming", 2.0, |c| c.armed && c.pack.is_some_and(|t| t.state == PackState::Armed)).await;
+    let z = live.console().arms[0].target.position.z;
     for _ in 0..3 {
-        session.press(&keymap, &key(KeyCode::PageDown, KeyModifiers::NONE));
+        live.key(KeyCode::PageDown, KeyModifiers::NONE);
     }
-    assert!((lock(&shared).arms[0].target.position.z - (z - 3.0)).abs() < 1e-9);
-    // The stream moves the motors there at the cable speed limit; the pack follows.
-    until("the motors following", 5.0, &shared, |c| {
+    live.until("three solved steps", 2.0, |c| (c.arms[0].target.position.z - (z - 3.0)).abs() < 1e-9).await;
+    // The stream moves the motors there within the cable limits; the pack follows.
+    live.until("the motors following", 5.0, |c| {
         let Some(t) = c.pack.as_ref() else { return false };
         let moved = c.commanded.iter().take(9).any(|&p| p.abs() > 50);
-        moved && c.commanded.iter().zip(&t.motors).all(|(&p, m)| (p - m.position).abs() <= 3)
+        moved
+            && c.arms[0].moving.is_none()
+            && c.commanded.iter().zip(&t.motors).all(|(&p, m)| (p - m.position).abs() <= 3)
     })
     .await;
-    assert!(lock(&shared).link.stats.received > 100, "the loop copies the link's statistics");
+    assert!(live.console().link.stats.received > 100, "the controller copies the link's statistics");
 
     // The pack goes silent: the console disarms within its timeout and says so.
     let lost_at = Instant::now();
     drop(running);
-    until("link loss", 2.0, &shared, |c| c.link_lost && !c.armed).await;
+    live.until("link loss", 2.0, |c| c.link_lost && !c.armed).await;
     let waited = lost_at.elapsed();
     assert!(waited >= TIMEOUT.mul_f64(0.9), "declared lost after only {waited:?}");
-    let held = lock(&shared).commanded;
-    session.press(&keymap, &key(KeyCode::PageDown, KeyModifiers::NONE));
-    tokio::time::sleep(Duration::from_millis(50)).await;
-    assert_eq!(lock(&shared).commanded, held, "nothing moves while the link is lost");
-    assert!(lock(&shared).log.iter().any(|(_, m)| m.contains("link lost")));
+    live.key(KeyCode::PageDown, KeyModifiers::NONE);
+    assert!(live.console().log.iter().any(|(_, m)| m.contains("refused: link lost")), "{:?}", live.console().log);
 
-    // Quitting queues a quick-stop; closing the command channel ends the loop.
-    assert!(session.press(&keymap, &key(KeyCode::Char('q'), KeyModifiers::NONE)));
-    drop(session);
-    tokio::time::timeout(Duration::from_secs(2), stream).await.expect("the loop ends").expect("no panic");
+    // Quitting sends a quick-stop and ends the controller.
+    assert!(live.char('q'));
+    let recorder = live.recorder.clone().expect("recording");
+    live.quit().await;
 
-    // The recording holds every setpoint sent, every key, and the link's loss.
-    recorder.finish();
+    // The recording holds every key, every message, and the link's loss.
     let view = recorder.view();
     assert_eq!(view.dropped, 0);
     let recording = tendon::record::read::read(&file).expect("readable");
     assert!(!recording.truncated);
     let count = |f: &dyn Fn(&Record) -> bool| recording.records.iter().filter(|(_, r)| f(r)).count();
-    let setpoints = count(&|r| matches!(r, Record::Setpoint(_)));
-    let sent = lock(&shared).link.stats.sent as usize;
-    // Sent: setpoints and two commands (enable, quick-stop); the console's copy of
-    // the statistics is at most one tick old.
-    assert!(setpoints + 2 >= sent && setpoints + 2 <= sent + 1, "{setpoints} setpoints recorded, {sent} frames sent");
     let actions: Vec<String> = recording
         .records
         .iter()
@@ -109,8 +77,55 @@ async fn keys_reach_the_motors_and_a_lost_pack_disarms_the_console() {
         .collect();
     assert_eq!(actions, ["arm", "jog_z_minus", "jog_z_minus", "jog_z_minus", "jog_z_minus", "quit"]);
     assert!(recording.records.iter().any(|(_, r)| matches!(r, Record::Link(l) if l.event == "lost")));
+    assert!(count(&|r| matches!(r, Record::Log(l) if l.text.contains("refused: link lost"))) == 1);
     assert!(count(&|r| matches!(r, Record::Telemetry(_))) > 100);
+    // Every setpoint that enabled motion was sent while the pack said ARMED.
+    assert!(count(&|r| matches!(r, Record::Setpoint(s) if s.motion_enabled)) > 100);
     let times: Vec<u64> = recording.records.iter().map(|(t, _)| *t).collect();
     assert!(times.windows(2).all(|w| w[1] >= w[0]), "log times in order");
+    let _ = std::fs::remove_file(file);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn keys_typed_in_the_file_prompt_are_its_text_even_q() {
+    let profile = Profile::builtin().expect("valid");
+    let (link, _running) = in_process(Pack::new(PackConfig::from_profile(&profile)), Impairments::default());
+    let mut live = Live::start(link, 1000.0, None);
+    live.until("first telemetry", 2.0, |c| c.pack.is_some()).await;
+    live.char('p');
+    assert_eq!(live.console().prompt.as_deref(), Some(""));
+    for c in "quit.toml".chars() {
+        assert!(!live.char(c), "{c:?} in the prompt quit the console");
+    }
+    assert_eq!(live.console().prompt.as_deref(), Some("quit.toml"));
+    // Escape closes the prompt; q quits again.
+    live.key(KeyCode::Esc, KeyModifiers::NONE);
+    assert_eq!(live.console().prompt, None);
+    assert!(live.char('q'));
+    live.quit().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_stop_key_in_the_prompt_stops_and_the_stop_is_recorded_at_once() {
+    let profile = Profile::builtin().expect("valid");
+    let (link, _running) = in_process(Pack::new(PackConfig::from_profile(&profile)), Impairments::default());
+    let file = recording("stop");
+    let mut live = Live::start(link, 1000.0, Some(&file));
+    live.until("first telemetry", 2.0, |c| c.pack.is_some()).await;
+    live.char('A');
+    live.until("armed", 2.0, |c| c.armed).await;
+    live.char('p');
+    live.char(' ');
+    let c = live.console();
+    assert!(!c.armed && c.prompt.is_none());
+    // No frame has been drawn since: the message is in the recording already.
+    let recorder = live.recorder.clone().expect("recording");
+    let said = c.log.back().map(|(_, m)| m.clone()).unwrap_or_default();
+    assert!(said.starts_with("STOP"), "{said}");
+    drop(c);
+    // Killed now, the recording still has it: read what the writer has flushed.
+    recorder.finish();
+    let recording = tendon::record::read::read(&file).expect("readable");
+    assert!(recording.records.iter().any(|(_, r)| matches!(r, Record::Log(l) if l.text == said)));
     let _ = std::fs::remove_file(file);
 }

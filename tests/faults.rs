@@ -26,7 +26,7 @@ async fn a_link_lost_mid_cut_halts_disarms_and_nothing_moves_until_rearmed() {
     live.char('A');
     live.until("armed", 2.0, |c| c.pack.is_some_and(|t| t.state == PackState::Armed)).await;
     let cut = CutFile::new("loss");
-    live.session.as_ref().expect("running").load(&cut.0);
+    live.load(&cut.0).await;
     live.char('r');
     live.until("the cut", 10.0, |c| c.sequence.as_ref().is_some_and(|r| r.clock > 2.5)).await;
 
@@ -53,9 +53,15 @@ async fn a_link_lost_mid_cut_halts_disarms_and_nothing_moves_until_rearmed() {
     // position check passes.
     running.pack.lock().expect("pack").muted = false;
     live.until("telemetry again", 2.0, |c| !c.link_lost).await;
-    let held = live.console().commanded;
-    live.for_a_while(0.5, |_| {}).await;
-    assert_eq!(live.console().commanded, held, "nothing moves");
+    let at = |running: &tendon::mock::serve::Running| -> Vec<i32> {
+        running.pack.lock().expect("pack").axes.iter().map(|a| a.position()).collect()
+    };
+    let held = at(&running);
+    live.for_a_while(0.5, |c| assert!(!c.armed, "armed with no key pressed")).await;
+    for (m, (now, before)) in at(&running).iter().zip(&held).enumerate() {
+        // The encoder's noise is a count.
+        assert!((now - before).abs() <= 1, "motor {} moved from {before} to {now}", m + 1);
+    }
     live.char('r');
     assert!(matches!(run_state(&live), Some(RunState::Paused { .. })), "resume refused while disarmed");
     live.char('c');
@@ -210,7 +216,7 @@ async fn with_five_percent_loss_and_20_ms_delay_jogs_and_cuts_still_work() {
     })
     .await;
     let cut = CutFile::new("impaired");
-    live.session.as_ref().expect("running").load(&cut.0);
+    live.load(&cut.0).await;
     live.char('r');
     live.until("the cut", 30.0, |c| c.sequence.as_ref().is_some_and(|r| r.state == RunState::Finished)).await;
     let (tracking, stats) = {

@@ -31,7 +31,7 @@ async fn a_recorded_session_reports_its_cut_its_fault_and_its_refusal() {
     live.char('A');
     live.until("arming", 2.0, |c| c.pack.is_some_and(|t| t.state == PackState::Armed)).await;
     let cut = CutFile::new("recorded");
-    live.session.as_ref().expect("running").load(&cut.0);
+    live.load(&cut.0).await;
     live.char('r');
     tokio::time::sleep(Duration::from_millis(300)).await;
     // A jog while it runs is refused.

@@ -55,7 +55,7 @@ async fn a_soak_of_jogs_and_cuts_at_500_hz() {
             live.for_a_while(0.3, |_| {}).await;
         }
         live.for_a_while(0.5, |_| {}).await;
-        live.session.as_ref().expect("running").load(&cut.0);
+        live.load(&cut.0).await;
         live.char('r');
         live.until("a cut", 30.0, |c| {
             c.sequence.as_ref().is_some_and(|r| r.state != RunState::Running && r.state != RunState::Ready)

@@ -1,30 +1,31 @@
-//! The console's event loop: the terminal, the keys and the link, on tokio.
-//!
-//! Two halves that share the `Console` behind a mutex held only for
-//! microseconds at a time:
-//! - `drive`, a task on the runtime's worker threads, owns the link: the
-//!   setpoint stream at its fixed rate (which also feeds the pack's watchdog),
-//!   the telemetry coming back, the operator's commands, and link-loss detection;
-//! - `interact`, on the calling thread, owns the terminal: keys, resizes and a
-//!   redraw tick. Drawing writes to a terminal that may be slow (SSH), so it never
-//!   runs on a thread the stream needs.
+//! The console's event loop, in two halves that share no lock:
+//! - the `Controller`, on a thread of its own with a current-thread tokio
+//!   runtime, owns the real-time state: the `Console`, the link, the setpoint
+//!   stream at its fixed rate (which also feeds the pack's watchdog), the
+//!   telemetry taken at each tick, and link-loss detection. Inverse kinematics
+//!   and planning run on the blocking pool and come back as inputs;
+//! - the terminal, on the calling thread, sends it keys over a channel and
+//!   draws the `Snapshot` it publishes (`tokio::sync::watch`), so that a slow
+//!   terminal (SSH) never holds anything the stream needs.
 
 use super::action::Action;
-use super::keymap::Keymap;
+use super::keymap::{Key, Keymap};
 use super::state::{Console, Effect, PromptKey};
 use super::view::{Theme, draw};
-use crate::link::protocol::{Command, Message};
+use crate::link::protocol::Message;
 use crate::link::transport::{Address, Link};
-use crate::path::{ListOptions, Planner, Sequence};
+use crate::motion::job::Outcome;
+use crate::path::{ListOptions, Plan, Planner, Sequence};
 use crate::profile::Profile;
-use crate::record::{ActionRecord, LinkRecord, LogRecord, PlanRecord, Record, Recorder, RunRecord, SessionRecord};
+use crate::record::{ActionRecord, LinkRecord, PlanRecord, Record, Recorder, RunRecord, SessionRecord};
+use crate::shape::ArmShape;
 use anyhow::Context;
 use crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
-use futures_util::StreamExt;
-use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, MutexGuard};
+use futures_util::{FutureExt, StreamExt};
+use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 
 /// Everything the console needs to start.
 #[derive(Debug, Clone)]
@@ -46,93 +47,214 @@ pub struct Options {
     pub profile_text: String,
 }
 
-/// What the terminal loop, the link loop and the tests share: the state, the
-/// way to the link, and the recording.
-#[derive(Debug, Clone)]
-pub struct Session {
-    pub shared: Shared,
-    pub commands: mpsc::UnboundedSender<Message>,
-    pub recorder: Option<Arc<Recorder>>,
-}
-
-/// Redraws per second.
-const FRAME_RATE: f64 = 20.0;
+/// Snapshots published per second (and one after every input).
+pub const SNAPSHOT_RATE: f64 = 20.0;
 /// The longest interval one setpoint may cover: after a stall the stream
 /// resumes at its rate limit, it does not catch up in one jump.
 const MAX_DT: f64 = 0.01;
+/// A snapshot older than this means the stream has stalled.
+pub const STALLED: Duration = Duration::from_millis(500);
 
-/// The console's state, shared by the two halves.
-pub type Shared = Arc<Mutex<Console>>;
+/// What the terminal (or a test) asks of the controller.
+#[derive(Debug)]
+pub enum Input {
+    /// A key as the terminal delivered it: the controller reads it as the
+    /// file prompt's text or as the keymap's action, by its own state.
+    Key(KeyEvent),
+    /// An action, as a key would ask for it.
+    Act(Action),
+    Load(PathBuf),
+    /// Stop the robot for an exit the operator did not ask for.
+    Stop(String),
+    /// A job's outcome, and a sequence read and planned, from the blocking pool.
+    Solved(Outcome),
+    Loaded {
+        path: PathBuf,
+        result: Result<(Sequence, Plan), String>,
+        start: Vec<ArmShape>,
+    },
+}
 
-/// Lock the state; a panic elsewhere while it was held does not stop the stop key.
-pub fn lock(shared: &Shared) -> MutexGuard<'_, Console> {
-    shared.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+/// What the controller publishes: the console as it stands, and how far it got.
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    pub console: Console,
+    /// Inputs handled so far, not counting what the blocking pool sends back
+    /// (a test waits for its own).
+    pub inputs: u64,
+    pub at: Instant,
+    /// The console was asked to quit, and has stopped the robot.
+    pub quit: bool,
+}
+
+impl std::ops::Deref for Snapshot {
+    type Target = Console;
+
+    fn deref(&self) -> &Console {
+        &self.console
+    }
+}
+
+/// The terminal's (or a test's) end of a running controller.
+#[derive(Debug)]
+pub struct Handle {
+    pub inputs: mpsc::UnboundedSender<Input>,
+    pub snapshots: watch::Receiver<Arc<Snapshot>>,
+    pub thread: std::thread::JoinHandle<()>,
+    sent: std::sync::atomic::AtomicU64,
+}
+
+impl Handle {
+    /// Send an input; false when the controller has gone.
+    pub fn send(&self, input: Input) -> bool {
+        self.sent.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.inputs.send(input).is_ok()
+    }
+
+    /// The latest snapshot.
+    pub fn latest(&self) -> Arc<Snapshot> {
+        self.snapshots.borrow().clone()
+    }
+
+    /// Wait (up to `timeout`) until the controller has handled every input sent.
+    pub fn settled(&self, timeout: Duration) -> Arc<Snapshot> {
+        let sent = self.sent.load(std::sync::atomic::Ordering::Relaxed);
+        let start = Instant::now();
+        loop {
+            let s = self.latest();
+            if s.inputs >= sent || start.elapsed() > timeout || self.thread.is_finished() {
+                return s;
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+}
+
+/// How the controller runs.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    pub period: Duration,
+    pub timeout: Duration,
+    pub keymap: Keymap,
+}
+
+/// Start the controller on a thread of its own; `open` makes its link (and,
+/// for the built-in mock, starts the pack) on the controller's runtime.
+pub fn start<F, Fut, Keep>(
+    console: Console,
+    settings: Settings,
+    recorder: Option<Arc<Recorder>>,
+    open: F,
+) -> anyhow::Result<Handle>
+where
+    F: FnOnce() -> Fut + Send + 'static,
+    Fut: std::future::Future<Output = anyhow::Result<(Link, Keep)>>,
+    Keep: Send + 'static,
+{
+    let (inputs, rx) = mpsc::unbounded_channel();
+    let first = Arc::new(Snapshot { console: console.clone(), inputs: 0, at: Instant::now(), quit: false });
+    let (publish, snapshots) = watch::channel(first);
+    // Weak: the controller ends when the terminal's sender goes.
+    let feedback = inputs.downgrade();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let thread = std::thread::Builder::new().name("tendon-stream".into()).spawn(move || {
+        let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+            Ok(r) => r,
+            Err(e) => {
+                let _ = ready_tx.send(Err(anyhow::anyhow!("cannot start the stream's runtime: {e}")));
+                return;
+            }
+        };
+        runtime.block_on(async move {
+            let (link, keep) = match open().await {
+                Ok(x) => x,
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                    return;
+                }
+            };
+            let _ = ready_tx.send(Ok(()));
+            let controller = Controller::new(console, link, settings, recorder, publish, feedback);
+            controller.run(rx).await;
+            drop(keep);
+        });
+    })?;
+    match ready_rx.recv() {
+        Ok(Ok(())) => Ok(Handle { inputs, snapshots, thread, sent: 0.into() }),
+        Ok(Err(e)) => Err(e),
+        Err(_) => Err(anyhow::anyhow!("the stream's thread ended before it started")),
+    }
 }
 
 /// Open the link (starting the in-process mock pack for `mock`), take over the
 /// terminal, and run until the operator quits or the session hangs up.
 pub fn run(options: Options) -> anyhow::Result<()> {
-    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    runtime.block_on(async move {
-        let (link, mock) = crate::mock::serve::connect(&options.address, &options.profile).await?;
-        let mut console = Console::new(options.profile.clone());
-        console.use_keymap(&options.keymap);
-        console.link.address = match options.address {
-            Address::Mock => "mock (built-in simulated pack)".into(),
-            ref a => a.to_string(),
+    let mut console = Console::new(options.profile.clone());
+    console.use_keymap(&options.keymap);
+    console.link.address = match options.address {
+        Address::Mock => "mock (built-in simulated pack)".into(),
+        ref a => a.to_string(),
+    };
+    console.log_path = options.log_path.as_ref().map(|p| p.display().to_string());
+    let recorder = options.record.as_ref().and_then(|path| {
+        let session = SessionRecord {
+            version: env!("CARGO_PKG_VERSION").into(),
+            link: options.address.to_string(),
+            profile_source: options.profile.source.clone(),
+            profile_toml: options.profile_text.clone(),
         };
-        console.log_path = options.log_path.as_ref().map(|p| p.display().to_string());
-        let recorder = options.record.as_ref().and_then(|path| {
-            let session = SessionRecord {
-                version: env!("CARGO_PKG_VERSION").into(),
-                link: options.address.to_string(),
-                profile_source: options.profile.source.clone(),
-                profile_toml: options.profile_text.clone(),
-            };
-            match Recorder::start(path, session, crate::record::QUEUE) {
-                Ok(r) => Some(Arc::new(r)),
-                Err(e) => {
-                    console.say(format!(
-                        "not recording: cannot create {}: {e}; the robot runs unrecorded",
-                        path.display()
-                    ));
-                    None
-                }
+        match Recorder::start(path, session, crate::record::QUEUE) {
+            Ok(r) => Some(Arc::new(r)),
+            Err(e) => {
+                console.say(format!("not recording: cannot create {}: {e}; the robot runs unrecorded", path.display()));
+                None
             }
-        });
-        let shared: Shared = Arc::new(Mutex::new(console));
-        let (commands, outgoing) = mpsc::unbounded_channel();
-        let session = Session { shared: shared.clone(), commands, recorder: recorder.clone() };
-        if let Some(path) = &options.sequence {
-            session.load(path);
         }
-        let period = Duration::from_secs_f64(1.0 / options.rate_hz);
-        let stream =
-            tokio::spawn(drive(link, shared.clone(), outgoing, recorder.clone(), period, options.link_timeout));
-        tracing::info!(address = %options.address, rate_hz = options.rate_hz, "console started");
+    });
+    console.recorder = recorder.clone();
+    let settings = Settings {
+        period: Duration::from_secs_f64(1.0 / options.rate_hz),
+        timeout: options.link_timeout,
+        keymap: options.keymap.clone(),
+    };
+    let (address, profile) = (options.address.clone(), options.profile.clone());
+    let handle = start(console, settings, recorder.clone(), move || async move {
+        crate::mock::serve::connect(&address, &profile).await.map_err(anyhow::Error::from)
+    })?;
+    if let Some(path) = &options.sequence {
+        handle.send(Input::Load(path.clone()));
+    }
+    tracing::info!(address = %options.address, rate_hz = options.rate_hz, "console started");
 
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let result = runtime.block_on(async {
         let mut terminal = ratatui::try_init()?;
-        let result = interact(&mut terminal, &session, &options.keymap, &options.theme).await;
+        let result = interact(&mut terminal, &handle, &options.keymap, &options.theme).await;
         if let Err(e) = &result {
             // However the terminal ended, the robot stops before the console goes.
-            session.stop(&format!("{e:#}"));
+            handle.send(Input::Stop(format!("{e:#}")));
         }
+        handle.settled(Duration::from_millis(500));
         // Not `restore`, which prints its error: a terminal that hung up has no
-        // stderr either, and printing there would panic on the way out.
+        // stderr either, and printing there would panic on the way out. For
+        // the same reason the terminal is not dropped (its drop prints too).
         if let Err(e) = ratatui::try_restore() {
             tracing::warn!(error = %e, "cannot restore the terminal");
         }
-
-        // The quick-stop that quitting queued goes out before the stream ends.
-        drop(session);
-        let _ = tokio::time::timeout(Duration::from_millis(500), stream).await;
-        drop(mock);
-        if let Some(r) = &recorder {
-            r.finish();
-        }
-        tracing::info!("console stopped");
+        std::mem::forget(terminal);
         result
-    })
+    });
+    // Closing the input channel ends the controller, once its quick-stop is out.
+    let Handle { inputs, thread, .. } = handle;
+    drop(inputs);
+    if thread.join().is_err() {
+        tracing::error!("the stream's thread panicked");
+    }
+    if let Some(r) = &recorder {
+        r.finish();
+    }
+    tracing::info!("console stopped");
+    result
 }
 
 /// What a key asks for: its binding, or for ctrl-c when nothing binds it, quit
@@ -142,128 +264,89 @@ pub fn key_action(keymap: &Keymap, key: &KeyEvent) -> Option<Action> {
     if key.kind == KeyEventKind::Release {
         return None;
     }
-    keymap.action(key).or_else(|| {
-        (key.code == KeyCode::Char('c') && key.modifiers.contains(KeyModifiers::CONTROL)).then_some(Action::Quit)
-    })
+    keymap.action(key).or_else(|| ctrl_c(key).then_some(Action::Quit))
 }
 
-impl Session {
-    /// Apply one key to the state and queue what it sends; true when it quits.
-    /// While the file prompt is open, keys are its text, but the stop key still
-    /// stops (and closes the prompt) and ctrl-c still quits.
-    pub fn press(&self, keymap: &Keymap, key: &KeyEvent) -> bool {
-        if key.kind == KeyEventKind::Release {
-            return false;
-        }
-        let action = key_action(keymap, key);
-        let prompting = lock(&self.shared).prompt.is_some();
-        let effects = if prompting && !matches!(action, Some(Action::Stop | Action::Quit)) {
-            let edit = match key.code {
-                KeyCode::Enter => Some(PromptKey::Enter),
-                KeyCode::Backspace => Some(PromptKey::Backspace),
-                KeyCode::Char(c) if !key.modifiers.contains(KeyModifiers::CONTROL) => Some(PromptKey::Char(c)),
-                _ => None,
-            };
-            match edit {
-                Some(edit) => lock(&self.shared).prompt_key(edit),
-                None => return false,
-            }
-        } else {
-            let Some(action) = action else { return false };
-            tracing::debug!(action = action.name(), "key");
-            if let Some(r) = &self.recorder {
-                let key = crate::console::keymap::Key::from_event(key).map_or_else(String::new, |k| k.to_string());
-                r.record(Record::Action(ActionRecord { action: action.name().into(), key }));
-            }
-            lock(&self.shared).act(action)
-        };
-        let mut quit = false;
-        for effect in effects {
-            match effect {
-                Effect::Send(message) => {
-                    let _ = self.commands.send(message);
-                }
-                Effect::Load(path) => self.load(&path),
-                Effect::Quit => quit = true,
-            }
-        }
-        quit
-    }
-
-    /// Read and plan a sequence file, outside the lock (planning a long path
-    /// takes a while, and the stream must not wait for it), and hand it over.
-    pub fn load(&self, path: &Path) {
-        let (profile, start) = {
-            let console = lock(&self.shared);
-            (console.profile.clone(), console.start_shapes())
-        };
-        let result = Sequence::load(path, &ListOptions::default())
-            .map(|sequence| {
-                let plan = Planner::new(&profile).plan_from(&sequence, &start);
-                (sequence, plan)
-            })
-            .map_err(|e| e.to_string().replace('\n', "; "));
-        tracing::info!(path = %path.display(), ok = result.is_ok(), "sequence loaded");
-        if let (Some(r), Ok((sequence, plan))) = (&self.recorder, &result) {
-            r.record(Record::Plan(PlanRecord {
-                path: path.display().to_string(),
-                name: sequence.name.clone(),
-                passed: plan.passed(),
-                failure: plan.failures.first().map(ToString::to_string),
-                stages: sequence.stages.iter().map(|s| s.name()).collect(),
-                points: plan
-                    .points
-                    .iter()
-                    .map(|p| [p.time, p.arm as f64, p.stage as f64, p.target.x, p.target.y, p.target.z])
-                    .collect(),
-            }));
-        }
-        lock(&self.shared).loaded(path.display().to_string(), result, start);
-    }
-
-    /// Quick-stop every motor and disarm, for an exit the operator did not ask for.
-    fn stop(&self, why: &str) {
-        tracing::warn!(why, "stopping the robot");
-        lock(&self.shared).act(Action::Stop);
-        let _ = self.commands.send(Message::command(Command::QuickStop, 0));
-    }
+fn ctrl_c(key: &KeyEvent) -> bool {
+    key.code == KeyCode::Char('c') && key.modifiers.contains(KeyModifiers::CONTROL)
 }
 
 async fn interact(
     terminal: &mut ratatui::DefaultTerminal,
-    session: &Session,
+    handle: &Handle,
     keymap: &Keymap,
     theme: &Theme,
 ) -> anyhow::Result<()> {
-    let mut logged = 0;
     let mut events = crossterm::event::EventStream::new();
-    let mut redraw = tokio::time::interval(Duration::from_secs_f64(1.0 / FRAME_RATE));
-    redraw.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut snapshots = handle.snapshots.clone();
+    // A stalled stream publishes nothing: this tick notices.
+    let mut watch_tick = tokio::time::interval(STALLED / 2);
+    watch_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut hangup = hangup_signals()?;
     loop {
         tokio::select! {
             event = events.next() => match event {
-                Some(Ok(Event::Key(key))) => {
-                    if session.press(keymap, &key) {
-                        return Ok(());
+                Some(Ok(Event::Key(key))) if key.kind != KeyEventKind::Release => {
+                    if !handle.send(Input::Key(key)) {
+                        anyhow::bail!("{}", stream_gone());
                     }
                 }
-                Some(Ok(Event::Resize(..))) => paint(terminal, session, keymap, theme, &mut logged).context("cannot draw")?,
+                Some(Ok(Event::Resize(..))) => paint(terminal, &handle.latest(), keymap, theme)?,
                 Some(Ok(_)) => {}
                 Some(Err(e)) => return Err(anyhow::anyhow!("cannot read the terminal: {e}")),
                 None => {
-                    session.stop("the terminal closed");
+                    handle.send(Input::Stop("the terminal closed".into()));
                     return Ok(());
                 }
             },
-            _ = redraw.tick() => paint(terminal, session, keymap, theme, &mut logged).context("cannot draw")?,
+            changed = snapshots.changed() => {
+                if changed.is_err() {
+                    anyhow::bail!("{}", stream_gone());
+                }
+                let snapshot = snapshots.borrow_and_update().clone();
+                if snapshot.quit {
+                    return Ok(());
+                }
+                paint(terminal, &snapshot, keymap, theme)?;
+            }
+            _ = watch_tick.tick() => {
+                let snapshot = handle.latest();
+                if handle.thread.is_finished() {
+                    anyhow::bail!("{}", stream_gone());
+                }
+                if snapshot.at.elapsed() > STALLED {
+                    // Say so on the screen the operator is looking at.
+                    let mut console = snapshot.console.clone();
+                    console.banner = Some(format!(
+                        "STREAM STALLED for {:.1} s: the pack's watchdog stops the motors; press the stop key, \
+                         then restart the console",
+                        snapshot.at.elapsed().as_secs_f64()
+                    ));
+                    terminal.draw(|frame| draw(frame, &console, keymap, theme)).context("cannot draw")?;
+                }
+            }
             _ = hangup.recv() => {
                 // The SSH session dropped or the console was told to end: stop first.
-                session.stop("hung up or terminated");
+                handle.send(Input::Stop("hung up or terminated".into()));
                 return Ok(());
             }
         }
     }
+}
+
+fn stream_gone() -> &'static str {
+    "the setpoint stream has stopped unexpectedly; the pack's watchdog stops the motors; see the log file, \
+     then restart the console"
+}
+
+fn paint(
+    terminal: &mut ratatui::DefaultTerminal,
+    snapshot: &Snapshot,
+    keymap: &Keymap,
+    theme: &Theme,
+) -> anyhow::Result<()> {
+    terminal.draw(|frame| draw(frame, &snapshot.console, keymap, theme)).context("cannot draw")?;
+    Ok(())
 }
 
 /// SIGHUP and SIGTERM as one stream of wake-ups.
@@ -282,53 +365,6 @@ fn hangup_signals() -> std::io::Result<mpsc::UnboundedReceiver<()>> {
     Ok(rx)
 }
 
-/// Draw from a copy of the state, so that the lock is not held while the
-/// terminal is written to.
-/// Each frame also records what the operator was told since the last one, and
-/// where a loaded sequence's run is.
-fn paint(
-    terminal: &mut ratatui::DefaultTerminal,
-    session: &Session,
-    keymap: &Keymap,
-    theme: &Theme,
-    logged: &mut u64,
-) -> anyhow::Result<()> {
-    let snapshot = {
-        let mut console = lock(&session.shared);
-        console.refresh_measured();
-        if let Some(r) = &session.recorder {
-            console.recording = Some(r.view());
-        }
-        console.clone()
-    };
-    if let Some(r) = &session.recorder {
-        record_frame(r, &snapshot, logged);
-    }
-    terminal.draw(|frame| draw(frame, &snapshot, keymap, theme))?;
-    Ok(())
-}
-
-/// New messages of the console's log, and the run's place.
-pub fn record_frame(recorder: &Recorder, console: &Console, logged: &mut u64) {
-    let new = console.said.saturating_sub(*logged).min(console.log.len() as u64) as usize;
-    for (t, text) in console.log.iter().skip(console.log.len() - new) {
-        recorder.record(Record::Log(LogRecord { console_time_s: *t, text: text.clone() }));
-    }
-    *logged = console.said;
-    if let Some(run) = &console.sequence
-        && let Some(place) = run.place(&console.profile, run.clock)
-    {
-        let p = place.target.position;
-        recorder.record(Record::Run(RunRecord {
-            state: run.state.name().into(),
-            clock_s: run.clock,
-            stage: place.stage,
-            arm: place.arm,
-            planned_mm: [p.x, p.y, p.z],
-        }));
-    }
-}
-
 fn link_record(event: &str, stats: &crate::link::stats::LinkStats) -> Record {
     Record::Link(LinkRecord {
         event: event.into(),
@@ -341,103 +377,302 @@ fn link_record(event: &str, stats: &crate::link::stats::LinkStats) -> Record {
     })
 }
 
-/// The link's half: setpoints at `period`, telemetry in, commands out, until
-/// the command channel closes. Never waits on the terminal.
-pub async fn drive(
-    mut link: Link,
-    shared: Shared,
-    mut commands: mpsc::UnboundedReceiver<Message>,
+/// The one owner of the real-time state.
+pub struct Controller {
+    console: Console,
+    link: Link,
+    settings: Settings,
     recorder: Option<Arc<Recorder>>,
-    period: Duration,
-    timeout: Duration,
-) {
-    let mut was_lost = false;
-    let mut stats_at = Instant::now();
-    let mut tick = tokio::time::interval(period);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let opened = Instant::now();
-    let mut last = Instant::now();
-    let mut failures = 0u64;
-    loop {
-        tokio::select! {
-            biased;
-            command = commands.recv() => match command {
-                Some(message) => {
-                    if let Err(e) = link.send(message).await {
-                        tracing::warn!(error = %e, "command not sent");
-                        lock(&shared).say(format!("command not sent: {e}; check the link"));
-                    }
-                }
-                None => break,
-            },
-            _ = tick.tick() => {
-                let now = Instant::now();
-                let dt = (now - last).as_secs_f64().min(MAX_DT);
-                last = now;
-                let lost = link.lost(timeout, opened);
-                let setpoint = {
-                    let mut console = lock(&shared);
-                    if lost {
-                        console.lost();
-                    }
-                    console.link.stats.clone_from(&link.stats);
-                    console.link.since_last = link.since_last();
-                    console.setpoint(dt)
-                };
-                match link.send(Message::Setpoint(setpoint)).await {
-                    Ok(sequence) => {
-                        if let Some(r) = &recorder {
-                            r.record(Record::setpoint(sequence, &setpoint));
+    publish: watch::Sender<Arc<Snapshot>>,
+    feedback: mpsc::WeakUnboundedSender<Input>,
+    inputs: u64,
+    quit: bool,
+    opened: Instant,
+    last_tick: Instant,
+    last_publish: Instant,
+    stats_at: Instant,
+    was_lost: bool,
+    failures: u64,
+}
+
+impl Controller {
+    fn new(
+        console: Console,
+        link: Link,
+        settings: Settings,
+        recorder: Option<Arc<Recorder>>,
+        publish: watch::Sender<Arc<Snapshot>>,
+        feedback: mpsc::WeakUnboundedSender<Input>,
+    ) -> Self {
+        let now = Instant::now();
+        Controller {
+            console,
+            link,
+            settings,
+            recorder,
+            publish,
+            feedback,
+            inputs: 0,
+            quit: false,
+            opened: now,
+            last_tick: now,
+            last_publish: now,
+            stats_at: now,
+            was_lost: false,
+            failures: 0,
+        }
+    }
+
+    /// Until the inputs close (or the operator quits): inputs as they come,
+    /// the stream at its period.
+    async fn run(mut self, mut inputs: mpsc::UnboundedReceiver<Input>) {
+        let mut tick = tokio::time::interval(self.settings.period);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        loop {
+            tokio::select! {
+                biased;
+                input = inputs.recv() => match input {
+                    Some(input) => {
+                        // A test waits for the inputs it sent, not for those
+                        // the blocking pool sends back.
+                        let external = !matches!(input, Input::Solved(_) | Input::Loaded { .. });
+                        self.input(input).await;
+                        self.inputs += u64::from(external);
+                        self.snapshot();
+                        if self.quit {
+                            break;
                         }
                     }
-                    Err(e) => {
-                        failures += 1;
-                        // Once a second at most: a dead link fails at every tick.
-                        if failures % 1000 == 1 {
-                            tracing::warn!(error = %e, failures, "setpoint not sent");
-                        }
+                    None => {
+                        // The terminal has gone without quitting: stop the robot.
+                        self.stop("the console's terminal loop ended").await;
+                        break;
                     }
-                }
-                if let Some(r) = &recorder {
-                    let event = match (lost, was_lost) {
-                        (true, false) => Some("lost"),
-                        (false, true) => Some("back"),
-                        _ if stats_at.elapsed() >= Duration::from_secs(1) => Some("stats"),
-                        _ => None,
-                    };
-                    if let Some(event) = event {
-                        stats_at = Instant::now();
-                        r.record(link_record(event, &link.stats));
-                    }
-                }
-                was_lost = lost;
+                },
+                _ = tick.tick() => self.tick().await,
             }
-            frame = link.next_frame() => match frame {
+        }
+        if let Some(r) = &self.recorder {
+            r.record(link_record("stats", &self.link.stats));
+        }
+        self.snapshot();
+    }
+
+    async fn input(&mut self, input: Input) {
+        let effects = match input {
+            Input::Key(key) => self.key(&key),
+            Input::Act(action) => self.act(action, String::new()),
+            Input::Load(path) => vec![Effect::Load(path)],
+            Input::Stop(why) => {
+                self.stop(&why).await;
+                Vec::new()
+            }
+            Input::Solved(outcome) => self.console.solved(outcome),
+            Input::Loaded { path, result, start } => {
+                if let (Some(r), Ok((sequence, plan))) = (&self.recorder, &result) {
+                    r.record(plan_record(&path, sequence, plan));
+                }
+                self.console.loaded(path.display().to_string(), result, start);
+                Vec::new()
+            }
+        };
+        self.effects(effects).await;
+    }
+
+    /// A key: the file prompt's text while it is open (only the stop key and
+    /// ctrl-c act there), else its binding.
+    fn key(&mut self, key: &KeyEvent) -> Vec<Effect> {
+        if key.kind == KeyEventKind::Release {
+            return Vec::new();
+        }
+        let action = key_action(&self.settings.keymap, key);
+        let name = Key::from_event(key).map_or_else(String::new, |k| k.to_string());
+        if self.console.prompt.is_some() {
+            if action == Some(Action::Stop) || ctrl_c(key) {
+                let action = action.unwrap_or(Action::Quit);
+                return self.act(action, name);
+            }
+            let edit = match key.code {
+                KeyCode::Enter => Some(PromptKey::Enter),
+                KeyCode::Backspace => Some(PromptKey::Backspace),
+                KeyCode::Esc => Some(PromptKey::Cancel),
+                KeyCode::Char(c) if !key.modifiers.contains(KeyModifiers::CONTROL) => Some(PromptKey::Char(c)),
+                _ => None,
+            };
+            return edit.map_or_else(Vec::new, |e| self.console.prompt_key(e));
+        }
+        match action {
+            Some(action) => self.act(action, name),
+            None => Vec::new(),
+        }
+    }
+
+    fn act(&mut self, action: Action, key: String) -> Vec<Effect> {
+        tracing::debug!(action = action.name(), "key");
+        if let Some(r) = &self.recorder {
+            r.record(Record::Action(ActionRecord { action: action.name().into(), key }));
+        }
+        self.console.act(action)
+    }
+
+    async fn effects(&mut self, effects: Vec<Effect>) {
+        for effect in effects {
+            match effect {
+                Effect::Send(message) => self.send(message).await,
+                Effect::Solve(job) => {
+                    let Some(feedback) = self.feedback.upgrade() else { continue };
+                    // Off the real-time path: the solver may take milliseconds.
+                    tokio::task::spawn_blocking(move || {
+                        let _ = feedback.send(Input::Solved(job.run()));
+                    });
+                }
+                Effect::Load(path) => {
+                    let profile = self.console.profile.clone();
+                    let start = self.console.start_shapes();
+                    let Some(feedback) = self.feedback.upgrade() else { continue };
+                    tokio::task::spawn_blocking(move || {
+                        let result = load(&path, &profile, &start);
+                        tracing::info!(path = %path.display(), ok = result.is_ok(), "sequence loaded");
+                        let _ = feedback.send(Input::Loaded { path, result, start });
+                    });
+                }
+                Effect::Quit => self.quit = true,
+            }
+        }
+    }
+
+    /// Send a message now; a failure is said and recorded, never dropped.
+    async fn send(&mut self, message: Message) {
+        if let Err(e) = self.link.send(message).await {
+            tracing::warn!(error = %e, "command not sent");
+            self.console.say(format!("command not sent: {e}; check the link"));
+        }
+    }
+
+    /// Quick-stop every motor and disarm, for an exit the operator did not ask for.
+    async fn stop(&mut self, why: &str) {
+        tracing::warn!(why, "stopping the robot");
+        let effects = self.console.act(Action::Stop);
+        self.effects(effects).await;
+    }
+
+    fn snapshot(&mut self) {
+        self.last_publish = Instant::now();
+        if let Some(r) = &self.recorder {
+            self.console.recording = Some(r.view());
+        }
+        let snapshot =
+            Snapshot { console: self.console.clone(), inputs: self.inputs, at: Instant::now(), quit: self.quit };
+        self.publish.send_replace(Arc::new(snapshot));
+    }
+
+    /// One period of the stream: the telemetry that came, loss, the setpoint,
+    /// the commands due again, and now and then the statistics and a snapshot.
+    async fn tick(&mut self) {
+        let now = Instant::now();
+        let dt = (now - self.last_tick).as_secs_f64().min(MAX_DT);
+        self.last_tick = now;
+        // Telemetry is taken here, not woken for: every frame that has come.
+        while let Some(frame) = self.link.next_frame().now_or_never() {
+            match frame {
                 Ok(frame) => match frame.message {
                     Message::Telemetry(t) => {
-                        let commanded = {
-                            let mut console = lock(&shared);
-                            console.telemetry(*t);
-                            console.commanded
-                        };
-                        if let Some(r) = &recorder {
-                            r.record(Record::telemetry(frame.sequence, &t, &commanded));
+                        self.console.telemetry(*t);
+                        if let Some(r) = &self.recorder {
+                            r.record(Record::telemetry(frame.sequence, &t, &self.console.commanded));
                         }
                     }
-                    Message::Ack { command, reply, .. } => lock(&shared).acknowledged(command, reply),
+                    Message::Ack { command, reply, .. } => self.console.acknowledged(command, reply),
                     _ => {}
                 },
                 Err(e) => {
-                    // A UDP peer that is not there yet answers with "connection refused";
-                    // the loss timeout tells the operator, so only pause and go on.
+                    // A UDP peer that is not there yet answers "connection
+                    // refused"; the loss timeout tells the operator.
                     tracing::debug!(error = %e, "receive failed");
-                    tokio::time::sleep(period).await;
+                    break;
                 }
-            },
+            }
+        }
+        let lost = self.link.lost(self.settings.timeout, self.opened);
+        if lost {
+            self.console.lost();
+        }
+        self.console.link.stats.clone_from(&self.link.stats);
+        self.console.link.since_last = self.link.since_last();
+        let setpoint = self.console.setpoint(dt);
+        match self.link.send(Message::Setpoint(setpoint)).await {
+            Ok(sequence) => {
+                if let Some(r) = &self.recorder {
+                    r.record(Record::setpoint(sequence, &setpoint));
+                }
+            }
+            Err(e) => {
+                self.failures += 1;
+                // Once a second at most: a dead link fails at every tick.
+                if self.failures % 1000 == 1 {
+                    tracing::warn!(error = %e, failures = self.failures, "setpoint not sent");
+                }
+            }
+        }
+        for message in self.console.take_outgoing() {
+            self.send(message).await;
+        }
+        if let Some(r) = &self.recorder {
+            let event = match (lost, self.was_lost) {
+                (true, false) => Some("lost"),
+                (false, true) => Some("back"),
+                _ if self.stats_at.elapsed() >= Duration::from_secs(1) => Some("stats"),
+                _ => None,
+            };
+            if let Some(event) = event {
+                self.stats_at = Instant::now();
+                r.record(link_record(event, &self.link.stats));
+            }
+        }
+        self.was_lost = lost;
+        if self.last_publish.elapsed().as_secs_f64() >= 1.0 / SNAPSHOT_RATE {
+            self.record_run();
+            self.snapshot();
         }
     }
-    // The recording ends with the link's final count.
-    if let Some(r) = &recorder {
-        r.record(link_record("stats", &link.stats));
+
+    /// Where a loaded sequence's run is.
+    fn record_run(&self) {
+        let (Some(r), Some(run)) = (&self.recorder, &self.console.sequence) else { return };
+        if let Some(place) = run.place(&self.console.profile, run.clock) {
+            let p = place.target.position;
+            r.record(Record::Run(RunRecord {
+                state: run.state.name().into(),
+                clock_s: run.clock,
+                stage: place.stage,
+                arm: place.arm,
+                planned_mm: [p.x, p.y, p.z],
+            }));
+        }
     }
+}
+
+/// Read and plan a sequence file.
+pub fn load(path: &std::path::Path, profile: &Profile, start: &[ArmShape]) -> Result<(Sequence, Plan), String> {
+    Sequence::load(path, &ListOptions::default())
+        .map(|sequence| {
+            let plan = Planner::new(profile).plan_from(&sequence, start);
+            (sequence, plan)
+        })
+        .map_err(|e| e.to_string().replace('\n', "; "))
+}
+
+fn plan_record(path: &std::path::Path, sequence: &Sequence, plan: &Plan) -> Record {
+    Record::Plan(PlanRecord {
+        path: path.display().to_string(),
+        name: sequence.name.clone(),
+        passed: plan.passed(),
+        failure: plan.failures.first().map(ToString::to_string),
+        stages: sequence.stages.iter().map(|s| s.name()).collect(),
+        points: plan
+            .points
+            .iter()
+            .map(|p| [p.time, p.arm as f64, p.stage as f64, p.target.x, p.target.y, p.target.z])
+            .collect(),
+    })
 }

@@ -134,13 +134,13 @@ impl SequenceRun {
         let p = &points[i];
         // Its predecessor on the same arm, or where that arm started.
         let before = self.previous.get(i).copied().flatten().map(|j| &points[j]);
+        // The arm moves towards `p` only once the previous point (of any arm)
+        // has been reached: arms take turns, and an arm that waited while the
+        // other moved starts from where it waited, not part of the way there.
+        let previous_end = if i > 0 { points[i - 1].time } else { 0.0 };
         let (t0, s0) = match before {
-            Some(q) => (q.time, q.shape),
-            None => {
-                // The arm's first motion starts when the previous point (of any arm) ended.
-                let t0 = if i > 0 { points[i - 1].time } else { 0.0 };
-                (t0, self.start[p.arm])
-            }
+            Some(q) => (q.time.max(previous_end), q.shape),
+            None => (previous_end, self.start[p.arm]),
         };
         let f = if p.time > t0 { ((time - t0) / (p.time - t0)).clamp(0.0, 1.0) } else { 1.0 };
         let shape = lerp(&s0, &p.shape, f);

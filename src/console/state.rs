@@ -1,28 +1,56 @@
-//! The console's state, changed only by `update` from events, so that every
-//! behaviour can be tested without a terminal. The setpoint stream is derived
-//! from it by `setpoint`, which moves the commanded cables towards the target
-//! shape no faster than the profile allows and never outside a motor's travel.
+//! The console's state, changed only by operator actions (`act`), the pack's
+//! frames (`telemetry`, `acknowledged`, `lost`), finished jobs (`solved`) and
+//! the stream's tick (`setpoint`), so that every behaviour can be tested
+//! without a terminal.
+//!
+//! Motion: every arm movement is a `Move` of the motion layer, planned and
+//! checked off the real-time path (`Effect::Solve`) and followed by the tick;
+//! a sequence follows its checked plan. The console is armed only while the
+//! pack reports ARMED, and whenever it is not armed the goal of every arm is
+//! where the arm is measured to be.
 
 use super::action::Action;
 use super::keymap::Keymap;
 use super::sequence::{OVERRIDES, RESUME_TOLERANCE, RunState, SequenceRun};
-use crate::cables::{CableLengths, cable_lengths, shape_from_lengths, straight_lengths};
-use crate::ik::{Mode, Request, Settings, Target, solve};
+use crate::cables::{CableLengths, shape_from_lengths, straight_lengths};
+use crate::ik::{Mode, Settings, Target};
 use crate::kinematics::tool_pose;
 use crate::link::protocol::{Command, MOTION_ENABLED, MOTORS, Message, PackState, Reply, Setpoint, Telemetry};
 use crate::link::stats::LinkStats;
 use crate::math::{Rotation, Vec3, rad};
+use crate::motion::job::{Goal, Job, Outcome};
+use crate::motion::ramp::Ramp;
+use crate::motion::{Counts, MARGIN, Move, counts_of};
 use crate::motors::arm_motors;
 use crate::path::{Act, Plan, Sequence};
-use crate::profile::{Profile, Tool};
+use crate::profile::{Motor, Profile, Tool};
+use crate::record::{LogRecord, Record, Recorder};
 use crate::shape::{ArmShape, CABLES, SECTIONS, unwrap_angle};
 use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
 use std::time::Duration;
 
 /// Jog steps: mm and degrees, smallest first.
 pub const STEPS: [(f64, f64); 3] = [(0.1, 0.5), (1.0, 2.0), (5.0, 5.0)];
 /// Log lines kept.
 const LOG: usize = 200;
+/// After the enable command, the pack has this long to report ARMED, s.
+pub const ARM_GRACE: f64 = 0.5;
+/// A command not acknowledged is sent again this often, s ...
+pub const RESEND: f64 = 0.05;
+/// ... until this long has passed, which is a fault of the link, s.
+pub const COMMAND_TIMEOUT: f64 = 0.5;
+/// The measured shapes are fitted to the cables this often, s.
+const FIT_PERIOD: f64 = 0.02;
+/// Jogs waiting for the one being solved; more are refused.
+const INTENTS: usize = 16;
+/// Home goes at this share of the speed limits.
+pub const HOME_SPEED: f64 = 0.5;
+/// While it may not move, an arm's goal stays put unless a cable is measured
+/// further than this from it, counts: a fit of noisy encoders is no better goal.
+const SETTLE_COUNTS: f64 = 3.0;
+/// Spindle speed until the operator sets one, rpm (within the spindle's top speed).
+const SPINDLE_RPM: f64 = 3000.0;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum JogFrame {
@@ -61,7 +89,8 @@ impl Panel {
 
 #[derive(Debug, Clone)]
 pub struct ArmState {
-    /// The shape the solver last accepted: where the arm is being sent.
+    /// Where the arm is being sent (the end of its moves), or where it is
+    /// measured to be while it may not move.
     pub shape: ArmShape,
     pub target: Target,
     pub mode: Mode,
@@ -70,18 +99,40 @@ pub struct ArmState {
     /// The shape the measured cables say the arm has, and how well they fit it
     /// (RMS cable residual, mm); `None` before telemetry.
     pub measured: Option<(ArmShape, f64)>,
+    /// The move under way, and the one that follows it.
+    pub moving: Option<Move>,
+    pub next: Option<Move>,
 }
 
 impl ArmState {
     pub(crate) fn accept(&mut self, shape: ArmShape, target: Target) {
         for i in 0..SECTIONS {
-            // A straight section has no phi to follow: keep the last one.
-            if shape.theta(i) > 1e-9 {
+            // A straight section has no phi to follow (nor has one bent by
+            // less than a fit's noise): keep the last one.
+            if shape.theta(i) > 1e-5 {
                 self.phi[i] = unwrap_angle(shape.phi(i), self.phi[i]);
             }
         }
         self.shape = shape;
         self.target = target;
+    }
+
+    /// Whether the arm has a move under way or waiting.
+    pub fn in_motion(&self) -> bool {
+        self.moving.is_some() || self.next.is_some()
+    }
+
+    /// The shapes the arm will pass through from now: its moves' shapes, or
+    /// where it rests.
+    fn path(&self, arm: &crate::profile::Arm) -> Vec<ArmShape> {
+        let mut shapes: Vec<ArmShape> = Vec::new();
+        for m in self.moving.iter().chain(&self.next) {
+            shapes.extend(m.shapes(arm, crate::motion::check::SPACING_MM));
+        }
+        if shapes.is_empty() {
+            shapes.push(self.shape);
+        }
+        shapes
     }
 }
 
@@ -105,11 +156,13 @@ pub struct LinkView {
 }
 
 /// What the console does to the world in answer to an event.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub enum Effect {
     Send(Message),
     /// Read this sequence file and plan it (`Console::loaded` takes the answer).
     Load(std::path::PathBuf),
+    /// Run this job off the real-time path and hand its outcome to `Console::solved`.
+    Solve(Box<Job>),
     Quit,
 }
 
@@ -122,15 +175,46 @@ pub enum PromptKey {
     Cancel,
 }
 
+/// Something asked for that waits for the job before it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Intent {
+    Act(Action),
+    /// Take arm `arm` to `shape` (the return to a plan).
+    Transit {
+        arm: usize,
+        shape: ArmShape,
+    },
+}
+
+/// A command sent and not yet acknowledged.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Awaiting {
+    command: Command,
+    argument: u16,
+    first: f64,
+    last: f64,
+}
+
+/// The gripper's cable moving between open and closed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct GripperMove {
+    ramp: Ramp,
+    start: f64,
+    from: f64,
+    to: f64,
+}
+
 #[derive(Debug, Clone)]
 pub struct Console {
-    pub profile: Profile,
+    pub profile: Arc<Profile>,
     pub arms: Vec<ArmState>,
     pub selected: usize,
     pub frame: JogFrame,
     pub step: usize,
-    /// Whether the operator has armed (the pack confirms it in telemetry).
+    /// Armed: the pack reports ARMED and the console has armed it.
     pub armed: bool,
+    /// Since when (stream time) the console waits for the pack to report ARMED.
+    pub arming: Option<f64>,
     pub link_lost: bool,
     pub pack: Option<Telemetry>,
     pub gripper_closed: bool,
@@ -144,42 +228,89 @@ pub struct Console {
     pub log_path: Option<String>,
     /// (seconds since start, message).
     pub log: VecDeque<(f64, String)>,
+    /// Stream time, s.
     pub now: f64,
-    /// Motor positions being commanded, counts (motors 1-19).
+    /// Motor positions being commanded, counts (motors 1-19), as on the wire.
     pub commanded: [i32; MOTORS],
+    /// The same, unrounded: what the motion layer carries from tick to tick.
+    pub position: [f64; MOTORS],
     /// The first key bound to each action, for messages.
     keys: BTreeMap<Action, String>,
     /// The loaded sequence and its run.
     pub sequence: Option<SequenceRun>,
     /// The file prompt's text, while it is open.
     pub prompt: Option<String>,
-    /// Messages said so far (the log keeps the latest), for the recording.
+    /// Messages said so far (the log keeps the latest).
     pub said: u64,
     /// The session's recording, as the screen shows it.
     pub recording: Option<crate::record::RecordingView>,
+    /// Where every message is recorded the moment it is said.
+    pub recorder: Option<Arc<Recorder>>,
     /// A line that heads the screen (a replay says so).
     pub banner: Option<String>,
     settings: Settings,
+    /// Each arm's cable motors, and the positions' indices of them.
+    cable_motors: Vec<[Motor; CABLES]>,
+    straight: Vec<CableLengths>,
+    /// The job being worked out, and what waits for it.
+    in_flight: Option<u64>,
+    jobs: u64,
+    intents: VecDeque<Intent>,
+    awaiting: Option<Awaiting>,
+    /// Commands due to be sent again (the stream sends them after the setpoint).
+    outgoing: Vec<Message>,
+    gripper_move: Option<GripperMove>,
+    last_fit: f64,
+    /// Whether the last setpoint enabled motion.
+    was_moving: bool,
+}
+
+/// The console's name for a command, in messages.
+fn command_name(command: Command) -> &'static str {
+    match command {
+        Command::Enable => "arm",
+        Command::Disable => "disarm",
+        Command::QuickStop => "stop",
+        Command::ClearFault => "clear fault",
+        Command::SetZero => "set zero",
+        Command::SetWatchdog => "set watchdog",
+    }
+}
+
+fn state_name(state: PackState) -> &'static str {
+    match state {
+        PackState::Idle => "IDLE",
+        PackState::Armed => "ARMED",
+        PackState::Stopping => "STOPPING",
+        PackState::Fault => "FAULT",
+    }
 }
 
 impl Console {
     pub fn new(profile: Profile) -> Self {
+        let profile = Arc::new(profile);
         let arms = profile
             .arms
             .iter()
-            .map(|arm| {
-                let mut state = ArmState {
-                    shape: arm.home,
-                    target: Target::from_pose(&tool_pose(arm, &arm.home)),
-                    mode: if arm.tool == Tool::Grinder { Mode::Axis } else { Mode::Pose },
-                    phi: [0.0; SECTIONS],
-                    measured: None,
-                };
-                state.phi = std::array::from_fn(|i| arm.home.phi(i));
-                state
+            .map(|arm| ArmState {
+                shape: arm.home,
+                target: Target::from_pose(&tool_pose(arm, &arm.home)),
+                mode: if arm.tool == Tool::Grinder { Mode::Axis } else { Mode::Pose },
+                phi: std::array::from_fn(|i| arm.home.phi(i)),
+                measured: None,
+                moving: None,
+                next: None,
             })
             .collect();
         let settings = Settings::new(&profile);
+        let cable_motors: Vec<[Motor; CABLES]> = profile
+            .arms
+            .iter()
+            .map(|arm| arm_motors(&profile, arm).map(|m| std::array::from_fn(|c| *m[c])))
+            .collect::<Option<Vec<_>>>()
+            .unwrap_or_default();
+        let straight = profile.arms.iter().map(straight_lengths).collect();
+        let spindle_rpm = profile.spindle.as_ref().map_or(0.0, |s| SPINDLE_RPM.min(s.max_rpm));
         let mut console = Console {
             profile,
             arms,
@@ -187,11 +318,12 @@ impl Console {
             frame: JogFrame::Robot,
             step: 1,
             armed: false,
+            arming: None,
             link_lost: false,
             pack: None,
             gripper_closed: false,
             spindle_on: false,
-            spindle_rpm: 3000.0,
+            spindle_rpm,
             help: false,
             panel: Panel::Overview,
             solve: None,
@@ -200,18 +332,35 @@ impl Console {
             log: VecDeque::new(),
             now: 0.0,
             commanded: [0; MOTORS],
+            position: [0.0; MOTORS],
             keys: BTreeMap::new(),
             sequence: None,
             prompt: None,
             said: 0,
             recording: None,
+            recorder: None,
             banner: None,
             settings,
+            cable_motors,
+            straight,
+            in_flight: None,
+            jobs: 0,
+            intents: VecDeque::new(),
+            awaiting: None,
+            outgoing: Vec::new(),
+            gripper_move: None,
+            last_fit: f64::NEG_INFINITY,
+            was_moving: false,
         };
         if let Ok(keymap) = Keymap::builtin() {
             console.use_keymap(&keymap);
         }
-        console.commanded = console.goal_counts();
+        // Until telemetry says where the motors are: where the home shapes put them.
+        for i in 0..console.arms.len() {
+            let counts = console.arm_counts(i, &console.arms[i].shape);
+            console.set_arm_position(i, &counts);
+        }
+        console.round();
         console
     }
 
@@ -226,13 +375,22 @@ impl Console {
         self.keys.get(&action).map_or("unbound", String::as_str)
     }
 
-    /// Add a line to the operator's message log.
+    /// Add a line to the operator's message log, and to the recording now.
     pub fn say(&mut self, message: impl Into<String>) {
+        let message = message.into();
+        if let Some(r) = &self.recorder {
+            r.record(Record::Log(LogRecord { console_time_s: self.now, text: message.clone() }));
+        }
         if self.log.len() == LOG {
             self.log.pop_front();
         }
-        self.log.push_back((self.now, message.into()));
+        self.log.push_back((self.now, message));
         self.said += 1;
+    }
+
+    /// Whether the robot may move now: armed, and the pack says so too.
+    fn may_move(&self) -> bool {
+        self.armed && !self.link_lost && self.pack.as_ref().is_some_and(|t| t.state == PackState::Armed)
     }
 
     /// Why the robot may not move now, if it may not.
@@ -240,32 +398,63 @@ impl Console {
         if self.link_lost {
             return Some("link lost: nothing moves until it is back and the pack is armed again".into());
         }
-        match self.pack.as_ref().map(|t| t.state) {
+        let state = self.pack.as_ref().map(|t| t.state);
+        match state {
             Some(PackState::Fault) => Some(format!(
                 "pack in fault: clear the fault ({}), then arm ({})",
                 self.key(Action::ClearFault),
                 self.key(Action::Arm)
             )),
+            _ if self.arming.is_some() => Some("arming: waiting for the pack to report ARMED".into()),
             _ if !self.armed => Some(format!("disarmed: arm the pack ({}) to move", self.key(Action::Arm))),
-            _ => None,
+            Some(PackState::Armed) => None,
+            Some(other) => Some(format!(
+                "the pack reports {}, not ARMED: arm again ({})",
+                state_name(other),
+                self.key(Action::Arm)
+            )),
+            None => Some("no telemetry from the pack yet: check the link".into()),
         }
+    }
+
+    /// What the pack says, what the console wants, and why they differ, in one line.
+    pub fn arming_line(&self) -> String {
+        let pack = self.pack.as_ref().map_or("no telemetry", |t| state_name(t.state));
+        let wants = if self.armed {
+            "armed"
+        } else if self.arming.is_some() {
+            "arming"
+        } else {
+            "disarmed"
+        };
+        match self.blocked() {
+            Some(why) => format!("pack {pack}, console {wants}: {why}"),
+            None => format!("pack {pack}, console {wants}"),
+        }
+    }
+}
+
+impl Console {
+    /// Send a command and wait for its acknowledgement (sent again until then).
+    fn command(&mut self, command: Command, argument: u16) -> Effect {
+        self.awaiting = Some(Awaiting { command, argument, first: self.now, last: self.now });
+        Effect::Send(Message::command(command, argument))
     }
 
     /// The one function that changes the state from an operator action.
     pub fn act(&mut self, action: Action) -> Vec<Effect> {
-        let command = |c: Command| Effect::Send(Message::command(c, 0));
         match action {
             Action::Stop => {
                 self.halt("stopped");
                 self.prompt = None;
-                self.armed = false;
+                self.disarm();
                 self.spindle_on = false;
                 self.say("STOP: every motor quick-stopped, the console disarmed");
-                return vec![command(Command::QuickStop)];
+                return vec![self.command(Command::QuickStop, 0)];
             }
             Action::Quit => {
-                self.armed = false;
-                return vec![command(Command::QuickStop), Effect::Quit];
+                self.disarm();
+                return vec![self.command(Command::QuickStop, 0), Effect::Quit];
             }
             Action::Help => self.help = !self.help,
             Action::NextPanel => self.panel = self.panel.next(),
@@ -316,37 +505,19 @@ impl Console {
             }
             Action::StepSmaller => self.step = self.step.saturating_sub(1),
             Action::StepLarger => self.step = (self.step + 1).min(STEPS.len() - 1),
-            Action::Arm => {
-                if self.link_lost {
-                    self.say("cannot arm: the link is lost");
-                } else if self.armed {
-                    // Arming again must not re-seat the stream on the measured
-                    // positions, which lag a moving arm: that would be a jump.
-                    self.say("already armed");
-                } else {
-                    // Arm where the motors are: the stream starts from the measured
-                    // positions, so that nothing jumps to a stale command.
-                    if let Some(t) = &self.pack {
-                        for (c, m) in self.commanded.iter_mut().zip(&t.motors) {
-                            *c = m.position;
-                        }
-                    }
-                    self.armed = true;
-                    self.say("armed");
-                    return vec![command(Command::Enable)];
-                }
-            }
+            Action::Arm => return self.arm(),
             Action::Disarm => {
-                self.armed = false;
+                self.halt("disarmed");
+                self.disarm();
                 self.say("disarmed");
-                return vec![command(Command::Disable)];
+                return vec![self.command(Command::Disable, 0)];
             }
-            Action::ClearFault => return vec![command(Command::ClearFault)],
+            Action::ClearFault => return vec![self.command(Command::ClearFault, 0)],
             Action::SetZero => {
-                if self.armed {
+                if self.armed || self.arming.is_some() {
                     self.say("refused: set zero needs the pack disarmed");
                 } else {
-                    return vec![command(Command::SetZero)];
+                    return vec![self.command(Command::SetZero, 0)];
                 }
             }
             _ => {
@@ -365,33 +536,261 @@ impl Console {
                     return Vec::new();
                 }
                 match action {
-                    Action::RunPause | Action::StepForward | Action::StepBack => self.run_key(action),
-                    Action::Home => self.home(),
-                    Action::GripperOpen => self.gripper_closed = false,
-                    Action::GripperClose => self.gripper_closed = true,
-                    Action::SpindleToggle => self.spindle_on = !self.spindle_on,
+                    Action::RunPause | Action::StepForward | Action::StepBack => return self.run_key(action),
+                    Action::GripperOpen => self.grip(false),
+                    Action::GripperClose => self.grip(true),
+                    Action::SpindleToggle => {
+                        if self.profile.spindle.is_none() {
+                            self.say("refused: this robot's profile has no spindle");
+                        } else {
+                            self.spindle_on = !self.spindle_on;
+                        }
+                    }
                     Action::SpindleFaster => self.spindle_rpm = (self.spindle_rpm + 500.0).min(self.spindle_max()),
                     Action::SpindleSlower => self.spindle_rpm = (self.spindle_rpm - 500.0).max(0.0),
-                    jog => self.jog(jog),
+                    motion => return self.intend(Intent::Act(motion)),
                 }
             }
         }
         Vec::new()
     }
 
+    /// Arm the pack where the motors are, if they are where they may be.
+    fn arm(&mut self) -> Vec<Effect> {
+        if self.link_lost {
+            self.say("cannot arm: the link is lost");
+            return Vec::new();
+        }
+        if self.armed || self.arming.is_some() {
+            // Arming again must not re-seat the stream on the measured
+            // positions, which lag a moving arm: that would be a jump.
+            self.say("already armed");
+            return Vec::new();
+        }
+        let Some(t) = self.pack else {
+            self.say("cannot arm: no telemetry from the pack yet; check the link panel");
+            return Vec::new();
+        };
+        match t.state {
+            PackState::Fault => {
+                let key = self.key(Action::ClearFault).to_string();
+                self.say(format!("cannot arm: the pack is in fault; clear it ({key}) once the cause is gone"));
+                return Vec::new();
+            }
+            PackState::Stopping => {
+                self.say("cannot arm: the pack is still stopping; wait until it reports IDLE");
+                return Vec::new();
+            }
+            PackState::Idle | PackState::Armed => {}
+        }
+        if let Some(why) = self.outside_travel(&t) {
+            self.say(format!("cannot arm: {why}"));
+            return Vec::new();
+        }
+        // Arm where the motors are: nothing is commanded anywhere else until
+        // the operator asks.
+        self.refresh_measured();
+        self.settle();
+        self.arming = Some(self.now);
+        self.say("arming: waiting for the pack to report ARMED");
+        vec![self.command(Command::Enable, 0)]
+    }
+
+    /// A motor the pack reports outside its travel, which arming would command
+    /// back at once.
+    fn outside_travel(&self, t: &Telemetry) -> Option<String> {
+        for m in &self.profile.motors {
+            let Some(report) = t.motors.get(usize::from(m.id).wrapping_sub(1)) else { continue };
+            let (low, high) = m.travel_counts();
+            let at = i64::from(report.position);
+            if at < low || at > high {
+                return Some(format!(
+                    "motor {} reports {} counts ({:+.1} mm), outside its travel of {:+.0} to {:+.0} mm; move its \
+                     cable back within travel by hand, or set zero if the counts are wrong",
+                    m.id,
+                    report.position,
+                    m.change_mm(at),
+                    m.travel[0],
+                    m.travel[1]
+                ));
+            }
+        }
+        None
+    }
+
+    /// The console no longer commands motion: moves, jobs and waiting jogs are
+    /// dropped, and the goals are where the arms are.
+    fn disarm(&mut self) {
+        self.armed = false;
+        self.arming = None;
+        self.settle();
+    }
+
+    /// Goals where the arms are measured, nothing moving, nothing waiting.
+    fn settle(&mut self) {
+        self.in_flight = None;
+        self.intents.clear();
+        self.gripper_move = None;
+        for i in 0..self.arms.len() {
+            let state = &mut self.arms[i];
+            state.moving = None;
+            state.next = None;
+            self.adopt_measured(i);
+        }
+        if let Some(t) = &self.pack {
+            for (p, m) in self.position.iter_mut().zip(&t.motors) {
+                *p = f64::from(m.position);
+            }
+        }
+    }
+
     fn spindle_max(&self) -> f64 {
         self.profile.spindle.as_ref().map_or(0.0, |s| s.max_rpm)
     }
 
-    fn home(&mut self) {
-        let arm = &self.profile.arms[self.selected];
-        self.arms[self.selected].accept(arm.home, Target::from_pose(&tool_pose(arm, &arm.home)));
-        self.say(format!("{} arm returning home", arm.name));
+    /// Open or close the gripper: its cable ramps within its limits.
+    fn grip(&mut self, close: bool) {
+        self.gripper_closed = close;
+        let Some(g) = &self.profile.gripper else {
+            self.say("refused: this robot's profile has no gripper");
+            return;
+        };
+        let Some(m) = self.profile.motor(g.motor) else { return };
+        let index = usize::from(g.motor) - 1;
+        let to = m.counts_within(if close { g.closed } else { g.open }) as f64;
+        let from = self.position[index];
+        let per_mm = m.counts_per_mm().abs();
+        let ramp = Ramp::new(to - from, MARGIN * m.speed_limit * per_mm, MARGIN * m.accel_limit * per_mm);
+        self.gripper_move = Some(GripperMove { ramp, start: self.now, from, to });
     }
 
-    /// One jog step of the selected arm's target, solved from its present shape;
-    /// refused, with the reason, when the solver cannot reach it.
-    fn jog(&mut self, action: Action) {
+    /// Do `intent` now, or after the job being worked out.
+    fn intend(&mut self, intent: Intent) -> Vec<Effect> {
+        if self.in_flight.is_some() {
+            if self.intents.len() >= INTENTS {
+                self.say("refused: jogs are coming faster than they can be solved; wait for the arm");
+            } else {
+                self.intents.push_back(intent);
+            }
+            return Vec::new();
+        }
+        let job = match intent {
+            Intent::Act(Action::Home) => {
+                let arm = &self.profile.arms[self.selected];
+                let goal = Goal::Shape { shape: arm.home, target: Target::from_pose(&tool_pose(arm, &arm.home)) };
+                self.say(format!("{} arm returning home at half speed", arm.name));
+                self.job(self.selected, goal, HOME_SPEED)
+            }
+            Intent::Act(action) => match self.jog_target(action) {
+                Some(target) => {
+                    let state = &self.arms[self.selected];
+                    let obstacle = self.other(self.selected).map(|i| self.arms[i].shape);
+                    let goal = Goal::Solve { start: state.shape, target, mode: state.mode, obstacle };
+                    self.job(self.selected, goal, 1.0)
+                }
+                None => return Vec::new(),
+            },
+            Intent::Transit { arm, shape } => {
+                let target = Target::from_pose(&tool_pose(&self.profile.arms[arm], &shape));
+                self.job(arm, Goal::Shape { shape, target }, 1.0)
+            }
+        };
+        self.in_flight = Some(job.id);
+        vec![Effect::Solve(Box::new(job))]
+    }
+
+    fn other(&self, arm: usize) -> Option<usize> {
+        (0..self.arms.len()).find(|&i| i != arm)
+    }
+
+    /// A job moving arm `a` to `goal`: from the end of the move under way (the
+    /// one waiting after it is replaced), or from where the arm rests.
+    fn job(&mut self, a: usize, goal: Goal, speed_scale: f64) -> Job {
+        self.jobs += 1;
+        let state = &self.arms[a];
+        let (from, from_counts) = match &state.moving {
+            Some(m) => (m.to, self.arm_counts(a, &m.to)),
+            None => (state.shape, self.arm_position(a)),
+        };
+        let other = self.other(a).map(|i| {
+            let shapes = self.arms[i].path(&self.profile.arms[i]);
+            (i, shapes)
+        });
+        Job {
+            id: self.jobs,
+            arm: a,
+            profile: self.profile.clone(),
+            settings: self.settings,
+            goal,
+            from,
+            from_counts,
+            other,
+            speed_scale,
+        }
+    }
+
+    /// A job's outcome: its move is taken if the job is still the one waited
+    /// for; then the next waiting intent goes.
+    pub fn solved(&mut self, outcome: Outcome) -> Vec<Effect> {
+        if self.in_flight != Some(outcome.id) {
+            // Stopped, disarmed or faulted meanwhile: nothing of it moves.
+            return Vec::new();
+        }
+        self.in_flight = None;
+        if let Some(s) = outcome.solved {
+            self.solve = Some(SolveReport {
+                arm: outcome.arm,
+                reached: s.reached,
+                position_error: s.position_error,
+                rotation_error: s.rotation_error,
+                iterations: s.iterations,
+                elapsed: s.elapsed,
+            });
+        }
+        let mut effects = Vec::new();
+        match outcome.result {
+            Err(why) => {
+                let what = if outcome.solved.is_some() { "step" } else { "move" };
+                self.say(format!("{what} refused: {why}"));
+            }
+            Ok((shape, target, mut mv)) => {
+                let now = self.now;
+                let state = &mut self.arms[outcome.arm];
+                match &state.moving {
+                    Some(m) if m.to == mv.from => {
+                        mv.start = m.end().max(now);
+                        state.next = Some(mv);
+                        state.accept(shape, target);
+                    }
+                    None if state.next.is_none() => {
+                        mv.start = now;
+                        state.moving = Some(mv);
+                        state.accept(shape, target);
+                    }
+                    // The move it was to follow has given way to the next one
+                    // meanwhile: plan again from there.
+                    _ => self.intents.push_front(Intent::Transit { arm: outcome.arm, shape }),
+                }
+            }
+        }
+        if let Some(intent) = self.intents.pop_front() {
+            effects.extend(self.resume_intent(intent));
+        }
+        effects
+    }
+
+    /// A waiting intent, checked again as if it came now.
+    fn resume_intent(&mut self, intent: Intent) -> Vec<Effect> {
+        if let Some(why) = self.blocked() {
+            self.intents.clear();
+            self.say(format!("refused: {why}"));
+            return Vec::new();
+        }
+        self.intend(intent)
+    }
+
+    /// The target one jog step away from the selected arm's.
+    fn jog_target(&self, action: Action) -> Option<Target> {
         let (mm, degrees) = STEPS[self.step];
         let (axis, sign, turn) = match action {
             Action::JogXPlus => (Vec3::x(), 1.0, false),
@@ -406,7 +805,7 @@ impl Console {
             Action::RotYMinus => (Vec3::y(), -1.0, true),
             Action::RotZPlus => (Vec3::z(), 1.0, true),
             Action::RotZMinus => (Vec3::z(), -1.0, true),
-            _ => return,
+            _ => return None,
         };
         let state = &self.arms[self.selected];
         let direction = match self.frame {
@@ -419,27 +818,7 @@ impl Console {
         } else {
             target.position += direction * sign * mm;
         }
-        let arm = &self.profile.arms[self.selected];
-        let Some(motors) = arm_motors(&self.profile, arm) else { return };
-        let other = (0..self.arms.len())
-            .find(|&i| i != self.selected)
-            .map(|i| crate::ik::Obstacle { arm: &self.profile.arms[i], shape: self.arms[i].shape });
-        let request = Request { arm, motors, start: state.shape, target, mode: state.mode };
-        let solution = solve(&request, other.as_ref(), &self.settings);
-        self.solve = Some(SolveReport {
-            arm: self.selected,
-            reached: solution.reached,
-            position_error: solution.position_error,
-            rotation_error: solution.rotation_error,
-            iterations: solution.iterations,
-            elapsed: solution.elapsed,
-        });
-        if solution.reached {
-            self.arms[self.selected].accept(solution.shape, target);
-        } else {
-            let reason = solution.limit.map_or_else(|| "not reached".to_string(), |l| l.to_string());
-            self.say(format!("step refused: {reason}"));
-        }
+        Some(target)
     }
 
     /// A key of the file prompt.
@@ -486,18 +865,21 @@ impl Console {
             }
         }
     }
+}
 
+impl Console {
     /// Run, pause, resume, or step the loaded sequence.
-    fn run_key(&mut self, action: Action) {
+    fn run_key(&mut self, action: Action) -> Vec<Effect> {
+        self.refresh_measured();
         let key = self.key(Action::LoadPath).to_string();
         let Some(run) = &self.sequence else {
             self.say(format!("no sequence loaded: press {key} to load one"));
-            return;
+            return Vec::new();
         };
         if let Some(f) = run.plan.failures.first() {
             let why = format!("refused: the preflight failed ({f}); fix the file and load it again");
             self.say(why);
-            return;
+            return Vec::new();
         }
         let state = run.state.clone();
         if action == Action::RunPause && state == RunState::Running {
@@ -505,33 +887,34 @@ impl Console {
                 run.state = RunState::Paused { halted: None };
             }
             self.say("sequence paused");
-            return;
+            return Vec::new();
         }
-        match state {
+        if self.in_flight.is_some() || self.arms.iter().any(ArmState::in_motion) {
+            self.say("refused: an arm is still moving; wait until it has arrived");
+            return Vec::new();
+        }
+        // Where the plan has each arm now, and whether the measured arm is there.
+        let places: Vec<(usize, ArmShape)> = match &state {
             RunState::Finished | RunState::Aborted => {
                 self.say(format!("the sequence has ended; load it again ({key}) to run it again"));
-                return;
+                return Vec::new();
             }
-            RunState::Ready => {
-                // The plan starts where the arms were when it was loaded.
-                let moved = run.start.iter().zip(&self.arms).any(|(s, a)| (s.0 - a.shape.0).amax() > 1e-9);
-                if moved {
-                    self.say(format!(
-                        "refused: the arms have moved since the sequence was planned; load it again ({key})"
-                    ));
-                    return;
-                }
-            }
-            _ => {
-                // Resuming: the arm must be where the plan has it.
-                if let Some(why) = self.off_plan() {
-                    self.say(format!("refused: {why}; step back, or abort and jog it there"));
-                    return;
-                }
+            RunState::Ready => run.start.iter().copied().enumerate().collect(),
+            _ => run.place(&self.profile, run.clock).map(|p| (p.arm, p.shape)).into_iter().collect(),
+        };
+        for &(i, shape) in &places {
+            if let Some(why) = self.off(i, &shape) {
+                let fix = if state == RunState::Ready {
+                    format!("load it again ({key}) to plan it from here")
+                } else {
+                    "step back, or abort and jog it there".into()
+                };
+                self.say(format!("refused: {why}; {fix}"));
+                return Vec::new();
             }
         }
         let profile = &self.profile;
-        let Some(run) = &mut self.sequence else { return };
+        let Some(run) = &mut self.sequence else { return Vec::new() };
         match action {
             Action::StepForward => {
                 let next = run.solved_times().find(|&t| t > run.clock + 1e-9);
@@ -552,15 +935,24 @@ impl Console {
         let stage = run.place(profile, run.clock).map_or(0, |p| p.stage + 1);
         let total = run.sequence.stages.len();
         self.say(format!("sequence running from stage {stage} of {total}"));
+        // The arms go the last millimetre onto the plan as checked moves; the
+        // run's clock waits for them.
+        let mut effects = Vec::new();
+        for (arm, shape) in places {
+            if (self.arms[arm].shape.0 - shape.0).amax() > 1e-12 {
+                effects.extend(self.intend(Intent::Transit { arm, shape }));
+            }
+        }
+        effects
     }
 
-    /// Why the arm the plan moves next is not where the plan has it, if it is not.
-    fn off_plan(&self) -> Option<String> {
-        let run = self.sequence.as_ref()?;
-        let place = run.place(&self.profile, run.clock)?;
-        let arm = &self.profile.arms[place.arm];
-        let (shape, _) = self.arms[place.arm].measured?;
-        let off = (tool_pose(arm, &shape).translation.vector - place.target.position).norm();
+    /// Why arm `i`'s measured tip is not at `shape`'s, if it is not.
+    fn off(&self, i: usize, shape: &ArmShape) -> Option<String> {
+        let arm = &self.profile.arms[i];
+        let Some((measured, _)) = self.arms[i].measured else {
+            return Some(format!("the {} arm's position is not measured yet (no telemetry)", arm.name));
+        };
+        let off = (tool_pose(arm, &measured).translation.vector - tool_pose(arm, shape).translation.vector).norm();
         (off > RESUME_TOLERANCE).then(|| {
             format!("the {} arm is {off:.1} mm from where the plan has it (at most {RESUME_TOLERANCE} mm)", arm.name)
         })
@@ -581,8 +973,12 @@ impl Console {
     }
 
     /// Advance a running sequence by `dt` of the stream, moving the arm it
-    /// drives and doing its actions.
+    /// drives and doing its actions. It waits while a move onto the plan is
+    /// under way.
     fn follow_sequence(&mut self, dt: f64) {
+        if self.in_flight.is_some() || self.arms.iter().any(ArmState::in_motion) {
+            return;
+        }
         let Some(run) = &mut self.sequence else { return };
         if run.state != RunState::Running {
             return;
@@ -592,29 +988,31 @@ impl Console {
         let acts = run.advance(scaled);
         let place = run.place(&self.profile, run.clock);
         let finished = run.state == RunState::Finished;
+        let mut reached: Vec<(usize, ArmShape)> = Vec::new();
         if let Some(place) = place {
             // Points passed within this tick end where the plan ends them (an arm
             // whose stage ended mid-tick reaches its last point exactly).
             for p in run.plan.points.get(before..place.point).unwrap_or(&[]) {
-                let arm = &self.profile.arms[p.arm];
-                self.arms[p.arm].accept(p.shape, Target::from_pose(&tool_pose(arm, &p.shape)));
+                reached.push((p.arm, p.shape));
             }
-            let last = if finished { run.plan.points.last() } else { None };
-            match last {
-                Some(p) => {
-                    let arm = &self.profile.arms[p.arm];
-                    self.arms[p.arm].accept(p.shape, Target::from_pose(&tool_pose(arm, &p.shape)));
-                }
-                None => self.arms[place.arm].accept(place.shape, place.target),
+            match if finished { run.plan.points.last() } else { None } {
+                Some(p) => reached.push((p.arm, p.shape)),
+                None => reached.push((place.arm, place.shape)),
             }
+        }
+        for (arm, shape) in reached {
+            let target = Target::from_pose(&tool_pose(&self.profile.arms[arm], &shape));
+            self.arms[arm].accept(shape, target);
+            let counts = self.arm_counts(arm, &shape);
+            self.set_arm_position(arm, &counts);
         }
         for act in acts {
             match act {
-                Act::GripperOpen => self.gripper_closed = false,
-                Act::GripperClose => self.gripper_closed = true,
+                Act::GripperOpen => self.grip(false),
+                Act::GripperClose => self.grip(true),
                 Act::SpindleOn { rpm } => {
                     self.spindle_on = true;
-                    self.spindle_rpm = rpm;
+                    self.spindle_rpm = rpm.min(self.spindle_max());
                 }
                 Act::SpindleOff => self.spindle_on = false,
                 Act::Dwell { .. } => {}
@@ -626,26 +1024,55 @@ impl Console {
         }
     }
 
-    /// New telemetry from the pack.
+    /// New telemetry from the pack. The console is armed only while the pack
+    /// says so; while it is not, the goals follow the measured arm.
     pub fn telemetry(&mut self, t: Telemetry) {
-        if t.state == PackState::Fault && self.pack.as_ref().is_none_or(|p| p.state != PackState::Fault) {
-            self.halt("the pack reports a fault");
-            self.armed = false;
-            let key = self.key(Action::ClearFault);
-            self.say(format!("the pack reports a fault: see the motor table; clear it ({key}) once the cause is gone"));
-        }
+        let was = self.pack.as_ref().map(|p| p.state);
         self.link_lost = false;
         self.pack = Some(t);
+        if t.state == PackState::Fault && was != Some(PackState::Fault) {
+            self.halt("the pack reports a fault");
+            self.disarm();
+            let key = self.key(Action::ClearFault);
+            self.say(format!("the pack reports a fault: see the motor table; clear it ({key}) once the cause is gone"));
+        } else if self.arming.is_some() && t.state == PackState::Armed {
+            self.arming = None;
+            self.armed = true;
+            // The pack holds where the motors were when it enabled them.
+            self.settle();
+            self.say("armed: nothing moves until you jog, home or run");
+        } else if self.armed && t.state != PackState::Armed {
+            let why = format!("the pack reports {} on its own", state_name(t.state));
+            self.halt(&why);
+            self.disarm();
+            let key = self.key(Action::Arm);
+            self.say(format!("DISARMED: {why}; the console has disarmed too; arm again ({key}) when ready"));
+        }
+        if !self.armed && self.arming.is_none() {
+            for (p, m) in self.position.iter_mut().zip(&t.motors) {
+                *p = f64::from(m.position);
+            }
+        }
+        if self.now - self.last_fit >= FIT_PERIOD {
+            self.refresh_measured();
+        }
     }
 
     /// Fit each arm's shape to its measured cables (warm-started from the last
-    /// fit), for the measured tip pose. Cheap; the screen calls it before drawing.
+    /// fit), for the measured tip pose; while the robot may not move, that is
+    /// also its goal.
     pub fn refresh_measured(&mut self) {
-        for (i, arm) in self.profile.arms.iter().enumerate() {
+        self.last_fit = self.now;
+        let still = !self.armed && self.arming.is_none();
+        for i in 0..self.arms.len() {
             let Some(lengths) = self.measured_lengths(i) else { continue };
+            let arm = &self.profile.arms[i];
             let state = &mut self.arms[i];
             let guess = state.measured.map_or(state.shape, |(shape, _)| shape);
             state.measured = Some(shape_from_lengths(arm, &lengths, &guess));
+            if still {
+                self.adopt_measured(i);
+            }
         }
         if let Some(run) = &mut self.sequence
             && run.state == RunState::Running
@@ -658,11 +1085,50 @@ impl Console {
         }
     }
 
+    /// Arm `i`'s goal becomes its measured shape, unless every cable of the goal
+    /// is within the encoders' noise of what is measured.
+    fn adopt_measured(&mut self, i: usize) {
+        let (Some((fit, _)), Some(t), Some(motors)) = (self.arms[i].measured, &self.pack, self.cable_motors.get(i))
+        else {
+            return;
+        };
+        let goal = self.arm_counts(i, &self.arms[i].shape);
+        let near = (0..CABLES).all(|c| {
+            let measured = t.motors.get(usize::from(motors[c].id) - 1).map_or(0, |m| m.position);
+            (goal[c] - f64::from(measured)).abs() <= SETTLE_COUNTS
+        });
+        if !near {
+            let target = Target::from_pose(&tool_pose(&self.profile.arms[i], &fit));
+            self.arms[i].accept(fit, target);
+        }
+    }
+
+    /// The fractional counts of arm `i`'s motors for `shape`.
+    fn arm_counts(&self, i: usize, shape: &ArmShape) -> Counts {
+        let (Some(motors), Some(straight)) = (self.cable_motors.get(i), self.straight.get(i)) else {
+            return [0.0; CABLES];
+        };
+        let refs: [&Motor; CABLES] = std::array::from_fn(|c| &motors[c]);
+        counts_of(&self.profile.arms[i], &refs, straight, shape)
+    }
+
+    /// Arm `i`'s motors' commanded positions, fractional counts.
+    fn arm_position(&self, i: usize) -> Counts {
+        let Some(motors) = self.cable_motors.get(i) else { return [0.0; CABLES] };
+        std::array::from_fn(|c| self.position[usize::from(motors[c].id) - 1])
+    }
+
+    fn set_arm_position(&mut self, i: usize, counts: &Counts) {
+        let Some(motors) = self.cable_motors.get(i) else { return };
+        for c in 0..CABLES {
+            self.position[usize::from(motors[c].id) - 1] = counts[c];
+        }
+    }
+
     /// Cable lengths, mm, of arm `i` from motor counts (commanded or measured).
     fn lengths_from_counts(&self, i: usize, counts: impl Fn(usize) -> i32) -> Option<CableLengths> {
-        let arm = &self.profile.arms[i];
-        let motors = arm_motors(&self.profile, arm)?;
-        let straight = straight_lengths(arm);
+        let motors = self.cable_motors.get(i)?;
+        let straight = self.straight.get(i)?;
         Some(CableLengths::from_fn(|c, _| {
             let m = motors[c];
             straight[c] + m.change_mm(i64::from(counts(usize::from(m.id) - 1)))
@@ -680,17 +1146,16 @@ impl Console {
         self.lengths_from_counts(i, |m| t.motors[m].position)
     }
 
-    /// The pack's answer to a command: refusals are told to the operator.
+    /// The pack's answer to a command: the wait for it ends; refusals are told
+    /// to the operator.
     pub fn acknowledged(&mut self, code: u8, reply: Reply) {
-        let name = match crate::link::protocol::command(code) {
-            Some(Command::Enable) => "arm",
-            Some(Command::Disable) => "disarm",
-            Some(Command::QuickStop) => "stop",
-            Some(Command::ClearFault) => "clear fault",
-            Some(Command::SetZero) => "set zero",
-            Some(Command::SetWatchdog) => "set watchdog",
-            None => "an unknown command",
-        };
+        let command = crate::link::protocol::command(code);
+        if let (Some(a), Some(c)) = (self.awaiting, command)
+            && a.command == c
+        {
+            self.awaiting = None;
+        }
+        let name = command.map_or("an unknown command", command_name);
         let why = match reply {
             Reply::Accepted => return,
             Reply::UnknownCommand => "it does not know the command; check the pack's firmware version",
@@ -698,8 +1163,8 @@ impl Console {
             Reply::FaultCausePresent => "the fault's cause is still there; see the motor table",
             Reply::ArgumentOutOfRange => "the value is out of its range",
         };
-        if code == Command::Enable as u8 {
-            self.armed = false;
+        if command == Some(Command::Enable) {
+            self.disarm();
         }
         self.say(format!("the pack refused {name}: {why}"));
     }
@@ -710,64 +1175,146 @@ impl Console {
             self.say("link lost: the console has disarmed; the pack's watchdog stops the motors");
         }
         self.link_lost = true;
-        self.armed = false;
+        self.awaiting = None;
+        self.disarm();
     }
 
-    /// The motor counts of the target shapes (cables) and the gripper.
-    fn goal_counts(&self) -> [i32; MOTORS] {
-        let mut goal = self.commanded;
-        for (arm, state) in self.profile.arms.iter().zip(&self.arms) {
-            let Some(motors) = arm_motors(&self.profile, arm) else { continue };
-            let change = cable_lengths(arm, &state.shape) - straight_lengths(arm);
-            for c in 0..CABLES {
-                let m = motors[c];
-                // Never beyond travel, whatever the solver said.
-                goal[usize::from(m.id) - 1] = m.counts_within(change[c]) as i32;
+    /// Commands due to be sent again, for the stream to send after its setpoint.
+    pub fn take_outgoing(&mut self) -> Vec<Message> {
+        std::mem::take(&mut self.outgoing)
+    }
+
+    /// Time-outs of arming and of commands, and commands sent again.
+    fn expire(&mut self) {
+        if let Some(since) = self.arming
+            && self.now - since > ARM_GRACE
+        {
+            let state = self.pack.as_ref().map_or("nothing", |t| state_name(t.state));
+            self.disarm();
+            self.say(format!(
+                "not armed: the pack still reports {state} {ARM_GRACE} s after the enable; check its power and the \
+                 link, then arm again ({})",
+                self.key(Action::Arm)
+            ));
+        }
+        if let Some(mut a) = self.awaiting {
+            if self.now - a.first > COMMAND_TIMEOUT {
+                self.awaiting = None;
+                let armed = self.armed || self.arming.is_some();
+                self.disarm();
+                self.say(format!(
+                    "the pack did not acknowledge {} in {COMMAND_TIMEOUT} s: frames are being lost; {}check the link",
+                    command_name(a.command),
+                    if armed { "the console has disarmed; " } else { "" }
+                ));
+            } else if self.now - a.last >= RESEND {
+                a.last = self.now;
+                self.awaiting = Some(a);
+                self.outgoing.push(Message::command(a.command, a.argument));
             }
         }
-        if let Some(g) = &self.profile.gripper
-            && let Some(m) = self.profile.motor(g.motor)
-        {
-            let mm = if self.gripper_closed { g.closed } else { g.open };
-            goal[usize::from(g.motor) - 1] = m.counts_within(mm) as i32;
-        }
-        goal
     }
 
-    /// The next setpoint, `dt` seconds after the last: every motor moves towards
-    /// its goal by at most its speed limit times `dt`. While the robot may not
-    /// move, it holds.
+    /// Advance every arm's moves and the gripper's to the stream's time.
+    fn follow_moves(&mut self) {
+        let now = self.now;
+        for i in 0..self.arms.len() {
+            let Some(motors) = self.cable_motors.get(i) else { continue };
+            let refs: [&Motor; CABLES] = std::array::from_fn(|c| &motors[c]);
+            let arm = &self.profile.arms[i];
+            let state = &mut self.arms[i];
+            let mut counts = None;
+            while let Some(m) = &state.moving {
+                if now < m.end() {
+                    if now >= m.start {
+                        counts = Some(m.counts_at(arm, &refs, now));
+                    }
+                    break;
+                }
+                // Arrived: exactly on the move's end, then the next move.
+                counts = Some(m.counts_at(arm, &refs, m.end()));
+                state.moving = state.next.take();
+            }
+            if let Some(counts) = counts {
+                self.set_arm_position(i, &counts);
+            }
+        }
+        if let (Some(g), Some(gripper)) = (self.gripper_move, &self.profile.gripper) {
+            let t = now - g.start;
+            let index = usize::from(gripper.motor) - 1;
+            self.position[index] = g.from + (g.to - g.from).signum() * g.ramp.at(t);
+            if t >= g.ramp.duration() {
+                self.position[index] = g.to;
+                self.gripper_move = None;
+            }
+        }
+    }
+
+    /// Round the positions for the wire.
+    fn round(&mut self) {
+        for (c, p) in self.commanded.iter_mut().zip(&self.position) {
+            *c = p.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
+        }
+    }
+
+    /// The next setpoint, `dt` seconds after the last: every move and the
+    /// sequence advanced by `dt`. While the robot may not move, it holds.
     pub fn setpoint(&mut self, dt: f64) -> Setpoint {
         self.now += dt;
-        let moving = self.blocked().is_none();
-        if !moving {
+        self.expire();
+        let moving = self.may_move();
+        if moving {
+            self.follow_sequence(dt);
+            self.follow_moves();
+        } else if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running) {
             let why = self.blocked().unwrap_or_default();
             self.halt(&why);
-        } else {
-            self.follow_sequence(dt);
-        }
-        if moving {
-            let goal = self.goal_counts();
-            for (i, position) in self.commanded.iter_mut().enumerate() {
-                let Some(m) = self.profile.motor((i + 1) as u8) else { continue };
-                let most = (m.speed_limit * m.counts_per_mm().abs() * dt).floor().max(1.0) as i64;
-                let step = (i64::from(goal[i]) - i64::from(*position)).clamp(-most, most);
-                *position = (i64::from(*position) + step) as i32;
-            }
         }
         // The last guard: whatever the solver, the telemetry adopted at arming or
-        // a sequence asked for, no setpoint leaves a motor's travel.
-        for (i, position) in self.commanded.iter_mut().enumerate() {
-            let Some(m) = self.profile.motor((i + 1) as u8) else { continue };
+        // a sequence asked for, no setpoint leaves a motor's travel ...
+        for m in &self.profile.motors {
             let (low, high) = m.travel_counts();
-            *position = i64::from(*position).clamp(low, high) as i32;
+            let p = &mut self.position[usize::from(m.id) - 1];
+            *p = p.clamp(low as f64, high as f64);
         }
-        let rpm = if moving && self.spindle_on { self.spindle_rpm } else { 0.0 };
+        let before = self.commanded;
+        self.round();
+        // ... nor moves a motor faster than its limit (and a count of rounding).
+        if moving && self.was_moving {
+            let tripped = self.profile.motors.iter().find_map(|m| {
+                let i = usize::from(m.id) - 1;
+                let most = m.speed_limit * m.counts_per_mm().abs() * dt + 1.0;
+                let step = f64::from(self.commanded[i]) - f64::from(before[i]);
+                (step.abs() > most).then_some((m.id, step))
+            });
+            if let Some((id, step)) = tripped {
+                self.commanded = before;
+                self.halt("the stream's speed guard tripped");
+                self.disarm();
+                self.say(format!(
+                    "STOPPED by the stream's speed guard: motor {id} was to move {step:.0} counts in {:.1} ms, more \
+                     than its speed limit allows; the console has disarmed; report this as a defect",
+                    dt * 1e3
+                ));
+                self.was_moving = false;
+                self.outgoing.push(Message::command(Command::QuickStop, 0));
+                return self.hold_setpoint();
+            }
+        }
+        self.was_moving = moving;
+        if !moving {
+            return self.hold_setpoint();
+        }
+        let rpm = if self.spindle_on { self.spindle_rpm.min(self.spindle_max()) } else { 0.0 };
         Setpoint {
             time_us: (self.now * 1e6) as u64,
             positions: self.commanded,
             spindle_rpm: rpm.round() as u16,
-            flags: if moving { MOTION_ENABLED } else { 0 },
+            flags: MOTION_ENABLED,
         }
+    }
+
+    fn hold_setpoint(&self) -> Setpoint {
+        Setpoint { time_us: (self.now * 1e6) as u64, positions: self.commanded, spindle_rpm: 0, flags: 0 }
     }
 }

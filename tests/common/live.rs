@@ -1,17 +1,16 @@
-//! The console's real loops on tokio (`drive` and the keys of `Session`) against
-//! a pack, with the frame-by-frame work of the terminal loop done by hand: the
-//! rig the fault, recording and soak tests share.
+//! The console's real controller (its own thread and runtime) against a pack,
+//! with keys sent as the terminal sends them and snapshots read as it reads
+//! them: the rig the loop, fault, recording and soak tests share.
 
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tendon::console::keymap::Keymap;
-use tendon::console::run::{Session, Shared, drive, lock, record_frame};
+use tendon::console::run::{Handle, Input, Settings, Snapshot, start};
 use tendon::console::state::Console;
 use tendon::link::transport::Link;
 use tendon::profile::{BUILTIN_TEXT, Profile};
 use tendon::record::{QUEUE, Recorder, SessionRecord};
-use tokio::sync::mpsc;
 
 /// A short cut beside the left arm's home, a few seconds long.
 pub const SHORT_CUT: &str = r#"
@@ -47,19 +46,15 @@ impl Drop for CutFile {
 }
 
 pub struct Live {
-    pub shared: Shared,
-    pub session: Option<Session>,
+    pub handle: Handle,
     pub recorder: Option<Arc<Recorder>>,
-    pub keymap: Keymap,
-    stream: tokio::task::JoinHandle<()>,
-    logged: u64,
 }
 
 impl Live {
-    /// Start the link loop on `link` at `rate_hz`, recording to `record` if given.
+    /// Start the controller on `link` at `rate_hz`, recording to `record` if given.
     pub fn start(link: Link, rate_hz: f64, record: Option<&std::path::Path>) -> Live {
         let profile = Profile::builtin().expect("valid");
-        let shared: Shared = Arc::new(Mutex::new(Console::new(profile)));
+        let mut console = Console::new(profile);
         let recorder = record.map(|path| {
             let about = SessionRecord {
                 version: "test".into(),
@@ -69,21 +64,27 @@ impl Live {
             };
             Arc::new(Recorder::start(path, about, QUEUE).expect("a recording"))
         });
-        let (commands, outgoing) = mpsc::unbounded_channel();
-        let period = Duration::from_secs_f64(1.0 / rate_hz);
-        let stream =
-            tokio::spawn(drive(link, shared.clone(), outgoing, recorder.clone(), period, Duration::from_millis(250)));
-        let session = Session { shared: shared.clone(), commands, recorder: recorder.clone() };
-        Live { shared, session: Some(session), recorder, keymap: Keymap::builtin().expect("valid"), stream, logged: 0 }
+        console.recorder = recorder.clone();
+        let settings = Settings {
+            period: Duration::from_secs_f64(1.0 / rate_hz),
+            timeout: Duration::from_millis(250),
+            keymap: Keymap::builtin().expect("valid"),
+        };
+        let handle = start(console, settings, recorder.clone(), move || async move { Ok((link, ())) })
+            .expect("the controller starts");
+        Live { handle, recorder }
     }
 
-    pub fn console(&self) -> std::sync::MutexGuard<'_, Console> {
-        lock(&self.shared)
+    /// The latest snapshot of the console.
+    pub fn console(&self) -> Arc<Snapshot> {
+        self.handle.latest()
     }
 
-    /// A key as the terminal would deliver it; true when it quits.
+    /// A key as the terminal would deliver it, once the controller has taken
+    /// it; true when it quits.
     pub fn key(&self, code: KeyCode, modifiers: KeyModifiers) -> bool {
-        self.session.as_ref().expect("running").press(&self.keymap, &KeyEvent::new(code, modifiers))
+        self.handle.send(Input::Key(KeyEvent::new(code, modifiers)));
+        self.handle.settled(Duration::from_secs(2)).quit
     }
 
     pub fn char(&self, c: char) -> bool {
@@ -91,51 +92,51 @@ impl Live {
         self.key(KeyCode::Char(c), modifiers)
     }
 
-    /// What the terminal loop does each frame: fit the measured shapes, record.
-    pub fn frame(&mut self) -> Console {
-        let snapshot = {
-            let mut c = lock(&self.shared);
-            c.refresh_measured();
-            c.clone()
-        };
-        if let Some(r) = &self.recorder {
-            record_frame(r, &snapshot, &mut self.logged);
-        }
-        snapshot
+    /// Load a sequence, and wait until it is planned.
+    pub async fn load(&mut self, path: &std::path::Path) {
+        let before = self.console().said;
+        self.handle.send(Input::Load(path.to_path_buf()));
+        self.until("the sequence loading", 10.0, |c| c.said > before && c.sequence.is_some()).await;
     }
 
-    /// Frames every 50 ms until `done`; fails after `seconds` with the log.
+    /// The latest snapshot, as a frame of the terminal would draw it.
+    pub fn frame(&mut self) -> Arc<Snapshot> {
+        self.handle.latest()
+    }
+
+    /// Snapshots every 20 ms until `done`; fails after `seconds` with the log.
     pub async fn until(&mut self, what: &str, seconds: f64, done: impl Fn(&Console) -> bool) {
         let start = Instant::now();
         loop {
             let snapshot = self.frame();
-            if done(&snapshot) {
+            if done(&snapshot.console) {
                 return;
             }
             assert!(
                 start.elapsed().as_secs_f64() < seconds,
                 "{what} did not happen in {seconds} s: {:?}",
-                snapshot.log
+                snapshot.console.log
             );
-            tokio::time::sleep(Duration::from_millis(50)).await;
+            tokio::time::sleep(Duration::from_millis(20)).await;
         }
     }
 
-    /// Frames for `seconds`, calling `each` on every one.
+    /// Snapshots for `seconds`, calling `each` on every one.
     pub async fn for_a_while(&mut self, seconds: f64, mut each: impl FnMut(&Console)) {
         let start = Instant::now();
         while start.elapsed().as_secs_f64() < seconds {
             let snapshot = self.frame();
-            each(&snapshot);
+            each(&snapshot.console);
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     }
 
-    /// Quit (a quick-stop goes out), end the loop, close the recording.
-    pub async fn quit(mut self) {
+    /// Quit (a quick-stop goes out), end the controller, close the recording.
+    pub async fn quit(self) {
         self.char('q');
-        self.session.take();
-        tokio::time::timeout(Duration::from_secs(2), self.stream).await.expect("the loop ends").expect("no panic");
+        let Handle { inputs, thread, .. } = self.handle;
+        drop(inputs);
+        tokio::task::spawn_blocking(move || thread.join()).await.expect("joined").expect("no panic");
         if let Some(r) = &self.recorder {
             r.finish();
         }

@@ -6,38 +6,60 @@ pub mod live;
 
 use tendon::console::action::Action;
 use tendon::console::state::{Console, Effect};
-use tendon::link::protocol::{Frame, Message, Telemetry};
+use tendon::link::protocol::{Frame, Message, Setpoint, Telemetry};
 use tendon::mock::{Pack, PackConfig};
 use tendon::profile::Profile;
 
 pub struct Rig {
     pub console: Console,
     pub pack: Pack,
+    /// Every setpoint sent, in order (cleared by the tests that read it).
+    pub wire: Vec<Setpoint>,
     sequence: u32,
     t: f64,
 }
 
 impl Rig {
     pub fn new() -> Rig {
-        let profile = Profile::builtin().expect("valid");
-        let pack = Pack::new(PackConfig::from_profile(&profile));
-        Rig { console: Console::new(profile), pack, sequence: 0, t: 0.0 }
+        Rig::with(Profile::builtin().expect("valid"))
     }
 
+    pub fn with(profile: Profile) -> Rig {
+        let pack = Pack::new(PackConfig::from_profile(&profile));
+        Rig { console: Console::new(profile), pack, wire: Vec::new(), sequence: 0, t: 0.0 }
+    }
+
+    /// A frame to the pack; its acknowledgement back to the console.
     pub fn send(&mut self, message: Message) {
         self.sequence += 1;
-        let _ = self.pack.handle(Frame { sequence: self.sequence, message }, self.t);
+        if let Some(Frame { message: Message::Ack { command, reply, .. }, .. }) =
+            self.pack.handle(Frame { sequence: self.sequence, message }, self.t)
+        {
+            self.console.acknowledged(command, reply);
+        }
     }
 
-    /// An operator action, its effects delivered to the pack.
-    pub fn act(&mut self, action: Action) -> Vec<Effect> {
+    /// An operator action, its effects delivered to the pack; jobs are worked
+    /// out at once (as if the solver took no time). Returns the messages sent.
+    pub fn act(&mut self, action: Action) -> Vec<Message> {
         let effects = self.console.act(action);
-        for e in &effects {
-            if let Effect::Send(m) = e {
-                self.send(m.clone());
+        self.apply(effects)
+    }
+
+    pub fn apply(&mut self, effects: Vec<Effect>) -> Vec<Message> {
+        let mut sent = Vec::new();
+        let mut effects: std::collections::VecDeque<Effect> = effects.into();
+        while let Some(e) = effects.pop_front() {
+            match e {
+                Effect::Send(m) => {
+                    sent.push(m.clone());
+                    self.send(m);
+                }
+                Effect::Solve(job) => effects.extend(self.console.solved(job.run())),
+                Effect::Load(_) | Effect::Quit => {}
             }
         }
-        effects
+        sent
     }
 
     /// Run the 1 kHz loop: setpoint out, pack steps, telemetry back.
@@ -46,7 +68,11 @@ impl Rig {
         while self.t < end {
             self.t += 0.001;
             let s = self.console.setpoint(0.001);
+            self.wire.push(s);
             self.send(Message::Setpoint(s));
+            for m in self.console.take_outgoing() {
+                self.send(m);
+            }
             self.pack.step(self.t);
             if let Message::Telemetry(t) = self.pack.telemetry().message {
                 self.console.telemetry(*t);
@@ -57,6 +83,7 @@ impl Rig {
     /// A rig whose pack has been armed and has run for 10 ms.
     pub fn armed() -> Rig {
         let mut rig = Rig::new();
+        rig.run(0.005);
         rig.act(Action::Arm);
         rig.run(0.01);
         rig
@@ -76,7 +103,31 @@ impl Rig {
     }
 }
 
-/// The most a motor may move in one 1 ms setpoint, counts.
-pub fn per_ms(m: &tendon::profile::Motor) -> f64 {
-    (m.speed_limit * m.counts_per_mm().abs() * 0.001).max(1.0)
+/// The most a motor's commanded count may change over `seconds`: its speed
+/// limit (the profile's mm/s through the drum: counts_per_rev / (2 pi r) per mm),
+/// and one count, since each of the two ends is rounded to the nearest count.
+pub fn most_counts(m: &tendon::profile::Motor, seconds: f64) -> f64 {
+    let counts_per_mm = f64::from(m.counts_per_rev) / (std::f64::consts::TAU * m.drum_radius);
+    m.speed_limit * counts_per_mm * seconds + 1.0
+}
+
+/// The first pair of motion-enabled setpoints, `window` ticks of 1 ms apart
+/// (every tick between them enabled too), whose motor moved further than its
+/// speed limit allows: (motor id, counts moved, most allowed).
+pub fn overspeed(profile: &Profile, wire: &[Setpoint], window: usize) -> Option<(u8, i64, f64)> {
+    use tendon::link::protocol::MOTION_ENABLED;
+    for run in wire.split(|s| s.flags & MOTION_ENABLED == 0) {
+        for pair in run.windows(window + 1) {
+            let (a, b) = (&pair[0], &pair[window]);
+            for m in &profile.motors {
+                let i = usize::from(m.id) - 1;
+                let moved = i64::from(b.positions[i]) - i64::from(a.positions[i]);
+                let most = most_counts(m, window as f64 * 0.001);
+                if moved.abs() as f64 > most {
+                    return Some((m.id, moved, most));
+                }
+            }
+        }
+    }
+    None
 }
