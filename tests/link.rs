@@ -317,3 +317,95 @@ async fn serial_frames_split_across_reads_and_two_in_one_read_over_a_pty() {
     assert_eq!(positions, [11, 22, 33]);
     assert_eq!(link.stats.error_total(), 0);
 }
+
+/// A pack restarted mid-session numbers its frames from 1 again. Within the
+/// resync gap those are refused as stale (they may be replays); after a silence
+/// longer than the gap (the console's link timeout, 250 ms by default) the next
+/// valid frame is taken and the filter restarts from it (docs/protocol.md,
+/// "Sequence numbers").
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_pack_is_heard_again_after_the_resync_gap() {
+    use tendon::link::protocol::encode;
+    use tendon::link::transport::Channel;
+    let _serial = SERIAL.lock().await;
+    let (console_end, pack_end) = Channel::pair();
+    let mut link = Link::channel(console_end);
+    let send = |pack: &mut Pack| {
+        let mut bytes = Vec::new();
+        encode(&pack.telemetry(), &mut bytes);
+        pack_end.tx.send(bytes).expect("the link's end is open");
+    };
+    let take = async |link: &mut Link| link.recv(Duration::from_millis(50)).await.expect("link open");
+
+    let mut first = pack();
+    for _ in 0..300 {
+        send(&mut first);
+    }
+    for expected in 1..=300 {
+        assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(expected));
+    }
+
+    // The pack reboots: its frames start at 1, below the 300 already taken.
+    let mut rebooted = pack();
+    for _ in 0..5 {
+        send(&mut rebooted);
+    }
+    assert!(take(&mut link).await.is_none(), "taken within the gap");
+    assert_eq!(link.stats.stale, 5);
+    assert_eq!(link.stats.resyncs, 0);
+
+    // Silent for longer than the default gap of 250 ms.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    send(&mut rebooted);
+    send(&mut rebooted);
+    assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(6));
+    assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(7));
+    assert_eq!(link.stats.resyncs, 1);
+    assert_eq!(link.stats.stale, 5);
+
+    // From then on the filter works from the new sequence: a replay of an old
+    // frame of the rebooted pack, within the gap, is refused.
+    let mut bytes = Vec::new();
+    encode(&Frame { sequence: 3, ..rebooted.telemetry() }, &mut bytes);
+    pack_end.tx.send(bytes).expect("open");
+    assert!(take(&mut link).await.is_none(), "a replay taken after the resync");
+    assert_eq!(link.stats.stale, 6);
+    assert_eq!(link.stats.resyncs, 1);
+}
+
+/// The gap is the console's to set (it uses its link timeout). A plain outage of
+/// the same pack, whose sequence carries on, is no resync: its loss is counted.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_resync_gap_is_settable_and_an_outage_is_not_a_resync() {
+    use tendon::link::protocol::encode;
+    use tendon::link::transport::Channel;
+    let _serial = SERIAL.lock().await;
+    let (console_end, pack_end) = Channel::pair();
+    let mut link = Link::channel(console_end);
+    link.set_resync_after(Duration::from_millis(100));
+    let send_as = |frame: Frame| {
+        let mut bytes = Vec::new();
+        encode(&frame, &mut bytes);
+        pack_end.tx.send(bytes).expect("open");
+    };
+    let mut p = pack();
+    let telemetry = p.telemetry();
+    let at = |sequence: u32| Frame { sequence, ..telemetry.clone() };
+    let take = async |link: &mut Link| link.recv(Duration::from_millis(20)).await.expect("link open");
+
+    send_as(at(100));
+    assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(100));
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    // The same pack after an outage: newer, taken, its gap counted as lost.
+    send_as(at(110));
+    assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(110));
+    assert_eq!((link.stats.lost, link.stats.resyncs), (9, 0));
+    // Within the gap, an old frame is stale.
+    send_as(at(2));
+    assert!(take(&mut link).await.is_none());
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    // After the (shorter) gap it starts the sequence afresh.
+    send_as(at(2));
+    assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(2));
+    assert_eq!((link.stats.stale, link.stats.resyncs), (1, 1));
+}

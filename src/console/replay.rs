@@ -112,6 +112,7 @@ impl Replay {
                     stats.received = l.received;
                     stats.lost = l.lost;
                     stats.stale = l.stale;
+                    stats.resyncs = l.resyncs;
                     stats.errors = l.errors.clone();
                     stats.round_trip_mean = l.round_trip_ms.map(|m| m * 1e-3);
                     match l.event.as_str() {

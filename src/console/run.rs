@@ -336,6 +336,7 @@ fn link_record(event: &str, stats: &crate::link::stats::LinkStats) -> Record {
         received: stats.received,
         lost: stats.lost,
         stale: stats.stale,
+        resyncs: stats.resyncs,
         errors: stats.errors.clone(),
         round_trip_ms: stats.round_trip_mean.map(|s| s * 1e3),
     })

@@ -637,7 +637,13 @@ fn link_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, b
         Line::from(vec![Span::raw("link     "), state]),
         Line::raw(format!("round    {} (mean {})", ms(stats.round_trip), ms(stats.round_trip_mean))),
         Line::raw(format!("frames   sent {} received {}", stats.sent, stats.received)),
-        Line::raw(format!("loss     {:.2}% ({} lost, {} stale)", 100.0 * stats.loss(), stats.lost, stats.stale)),
+        Line::raw(format!(
+            "loss     {:.2}% ({} lost, {} stale, resynced {})",
+            100.0 * stats.loss(),
+            stats.lost,
+            stats.stale,
+            stats.resyncs
+        )),
         Line::styled(format!("errors   {errors} {}", detail.join(" ")), error_style),
         Line::raw(format!("last     {last}")),
         Line::raw(format!("pack     {pack}, gripper {gripper}")),

@@ -10,6 +10,9 @@ pub struct LinkStats {
     pub received: u64,
     /// Valid frames refused as older than, or the same as, one already taken.
     pub stale: u64,
+    /// Times the pack's sequence was taken afresh after a silence longer than
+    /// the resync gap (a restarted pack).
+    pub resyncs: u64,
     /// Frames the peer sent that never arrived, from gaps in its sequence numbers.
     pub lost: u64,
     /// Refused frames by reason.

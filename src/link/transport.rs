@@ -108,10 +108,15 @@ pub struct Link {
     sent_times: Vec<(u32, Instant)>,
     /// The setpoint the pack last reported applied.
     last_applied: u32,
+    /// No frame taken for longer than this, and the next valid frame is taken
+    /// whatever its sequence (docs/protocol.md, "Sequence numbers").
+    resync_after: Duration,
 }
 
 /// Setpoints remembered for the round-trip time: a second's worth at 1 kHz.
 const SENT_TIMES: usize = 1024;
+/// The resync gap unless set: the console's default link timeout (`--timeout-ms`).
+pub const RESYNC_AFTER: Duration = Duration::from_millis(250);
 
 impl Link {
     fn new(wire: Wire) -> Self {
@@ -124,7 +129,15 @@ impl Link {
             buffer: Vec::with_capacity(2 * MAX_FRAME),
             sent_times: vec![(0, Instant::now()); SENT_TIMES],
             last_applied: 0,
+            resync_after: RESYNC_AFTER,
         }
+    }
+
+    /// After a silence longer than `gap` the pack may have restarted (its
+    /// sequence from 1 again): the next valid frame is taken as is. The console
+    /// sets this to its link-loss timeout.
+    pub fn set_resync_after(&mut self, gap: Duration) {
+        self.resync_after = gap;
     }
 
     /// Open a UDP or serial link (`Address::Mock` needs a pack: see `Link::channel`).
@@ -212,10 +225,11 @@ impl Link {
                     ..
                 }) => self.stats.count_error(super::protocol::FrameError::UnknownType),
                 Ok(frame) => {
+                    let now = Instant::now();
+                    self.resync_if_silent(frame.sequence, now);
                     if !self.from_pack.take(frame.sequence, &mut self.stats) {
                         continue;
                     }
-                    let now = Instant::now();
                     self.last_received = Some(now);
                     // Timed only when the pack reports a newer setpoint applied: a
                     // disarmed pack keeps reporting the last one, whose age is not a
@@ -231,6 +245,18 @@ impl Link {
                     return Ok(frame);
                 }
             }
+        }
+    }
+
+    /// A frame that the filter would refuse after a silence longer than the
+    /// resync gap comes from a restarted pack: restart the filter from it. A
+    /// newer one is taken as usual, so that a plain outage still counts its loss.
+    fn resync_if_silent(&mut self, sequence: u32, now: Instant) {
+        let silent = self.last_received.is_some_and(|t| now.duration_since(t) > self.resync_after);
+        let refused = self.from_pack.last().is_some_and(|last| !super::sequence::newer(sequence, last));
+        if silent && refused {
+            self.from_pack.reset();
+            self.stats.resyncs += 1;
         }
     }
 

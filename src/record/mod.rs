@@ -105,6 +105,10 @@ pub struct LinkRecord {
     pub received: u64,
     pub lost: u64,
     pub stale: u64,
+    /// Times the pack's sequence was taken afresh after a silence (a restarted
+    /// pack). Absent from recordings made before it was counted.
+    #[serde(default)]
+    pub resyncs: u64,
     pub errors: BTreeMap<String, u64>,
     pub round_trip_ms: Option<f64>,
 }
