@@ -54,6 +54,8 @@ fn main() {
         let link = format!("console --link udp://127.0.0.1:{port}");
         show("UDP to a mock pack in another process, not recording", measure(&format!("{link} --no-record")));
         let file = std::env::temp_dir().join("tendon-idle.mcap");
+        // The console refuses to overwrite a recording: clear an interrupted run's.
+        let _ = std::fs::remove_file(&file);
         show("the same, recording", measure(&format!("{link} --record {}", file.display())));
         let _ = std::fs::remove_file(file);
         let _ = pack.kill();

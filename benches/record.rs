@@ -68,6 +68,8 @@ fn main() {
     let dir = std::env::temp_dir();
     let file = dir.join("tendon-bench-cpu.mcap");
     let bare = loop_cpu(None);
+    // A recording is never overwritten: clear what an interrupted run left.
+    let _ = std::fs::remove_file(&file);
     let recorder = Recorder::start(&file, session(), QUEUE).expect("a recording");
     let recording = loop_cpu(Some(&recorder));
     recorder.finish();
@@ -84,6 +86,7 @@ fn main() {
 
     let minutes: u64 = std::env::var("TENDON_BENCH_MINUTES").ok().and_then(|m| m.parse().ok()).unwrap_or(60);
     let long = dir.join("tendon-bench-hour.mcap");
+    let _ = std::fs::remove_file(&long);
     let recorder = Recorder::start(&long, session(), QUEUE).expect("a recording");
     let made = Instant::now();
     let total = minutes * 60 * 1000;

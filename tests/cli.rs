@@ -281,3 +281,53 @@ fn plan_passes_the_example_and_fails_a_bad_path_with_exit_code_four() {
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("broken.nc:2: arcs"), "{}", stderr(&o));
 }
+
+#[test]
+fn the_console_refuses_to_overwrite_a_recording_before_taking_the_terminal() {
+    let log = std::env::temp_dir().join(format!("tendon-cli-record-{}.log", std::process::id()));
+    let existing = temp_file("last-session.mcap", "the last session, up to its crash");
+    let o = tendon(&["--log", log.to_str().expect("utf-8"), "console", "--record", existing.to_str().expect("utf-8")]);
+    assert_refused(&o, "the file exists already");
+    assert!(stderr(&o).contains("choose another name, or remove that file first"), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(&existing).expect("still there"), "the last session, up to its crash");
+    let _ = std::fs::remove_file(log);
+}
+
+/// The profile is read once, and the text validated is the text recorded: a
+/// file that can be read only once (a pipe) is enough for the console.
+#[cfg(unix)]
+#[test]
+fn the_console_reads_its_profile_once() {
+    let dir = std::env::temp_dir().join(format!("tendon-cli-fifo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let fifo = dir.join("profile.toml");
+    let _ = std::fs::remove_file(&fifo);
+    if !Command::new("mkfifo").arg(&fifo).status().is_ok_and(|s| s.success()) {
+        eprintln!("skipped: no mkfifo");
+        return;
+    }
+    let writing = fifo.clone();
+    // Blocks until the console opens the pipe; the console reads it to its end.
+    std::thread::spawn(move || std::fs::write(writing, BUILTIN_TEXT));
+    let log = dir.join("console.log");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tendon"))
+        .args(["--log", log.to_str().expect("utf-8"), "console", "--no-record", "--profile"])
+        .arg(&fifo)
+        .stderr(std::process::Stdio::piped())
+        .stdin(std::process::Stdio::null())
+        .spawn()
+        .expect("runs");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while child.try_wait().expect("waits").is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the console is still waiting on its profile: it read the file a second time");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let o = child.wait_with_output().expect("output");
+    // Read once and valid: on to the next check, the terminal.
+    assert_refused(&o, "the console needs a terminal");
+    let _ = std::fs::remove_dir_all(dir);
+}

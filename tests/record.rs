@@ -125,3 +125,46 @@ fn a_recording_cut_short_reads_to_its_last_complete_chunk() {
     let _ = std::fs::remove_file(file);
     let _ = std::fs::remove_file(cut);
 }
+
+fn about() -> SessionRecord {
+    SessionRecord { version: "test".into(), link: "-".into(), profile_source: "-".into(), profile_toml: String::new() }
+}
+
+/// A console restarted at once (after a crash, say) starts a new file: the
+/// default names are unique, however close together the consoles start.
+#[test]
+fn recorders_started_in_the_same_second_get_files_of_their_own() {
+    let dir = temp("same-second");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let mut paths = Vec::new();
+    for i in 0..5 {
+        let path = tendon::record::new_session_path(&dir);
+        let recorder = Recorder::start(&path, about(), QUEUE).expect("a new file");
+        recorder.record(Record::Log(tendon::record::LogRecord { console_time_s: 0.0, text: format!("session {i}") }));
+        recorder.finish();
+        paths.push(path);
+    }
+    let mut names: Vec<_> = paths.iter().map(|p| p.file_name().expect("a name").to_owned()).collect();
+    names.sort();
+    names.dedup();
+    assert_eq!(names.len(), 5, "{paths:?}");
+    for (i, path) in paths.iter().enumerate() {
+        let name = path.file_name().and_then(|n| n.to_str()).expect("utf-8");
+        assert!(name.starts_with("session-") && name.ends_with(".mcap"), "{name}");
+        let recording = tendon::record::read::read(path).expect("readable");
+        let said = format!("session {i}");
+        assert!(recording.records.iter().any(|(_, r)| matches!(r, Record::Log(l) if l.text == said)), "{name}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_existing_file_is_never_truncated() {
+    let file = temp("existing.mcap");
+    std::fs::write(&file, b"the last session, up to its crash").expect("written");
+    let error = Recorder::start(&file, about(), QUEUE).expect_err("refused");
+    assert_eq!(error.kind(), std::io::ErrorKind::AlreadyExists);
+    assert_eq!(std::fs::read(&file).expect("still there"), b"the last session, up to its crash");
+    let _ = std::fs::remove_file(file);
+}

@@ -52,6 +52,19 @@ pub fn default_log() -> Option<PathBuf> {
     Some(dir.join("console.log"))
 }
 
+/// A recording is never overwritten (it may hold the last session's crash):
+/// an existing `--record FILE` is refused while the terminal is still plain.
+fn refuse_existing_recording(path: &Path) -> anyhow::Result<()> {
+    if std::fs::symlink_metadata(path).is_ok() {
+        anyhow::bail!(
+            "--record {}: the file exists already, and a recording is never overwritten; \
+             choose another name, or remove that file first",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
 /// Check everything the console reads before the terminal is taken over, so
 /// that a mistake prints as a plain message.
 pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
@@ -63,13 +76,12 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
     if !(20..=10_000).contains(&args.timeout_ms) {
         anyhow::bail!("--timeout-ms {}: give a link timeout from 20 to 10000 ms", args.timeout_ms);
     }
-    let profile = Profile::load_or_builtin(args.profile.as_deref())?;
-    // The recording keeps the profile's text, whole.
-    let profile_text = match &args.profile {
-        Some(path) => std::fs::read_to_string(path).unwrap_or_default(),
-        None => crate::profile::BUILTIN_TEXT.to_string(),
-    };
+    // The recording keeps the profile's text, whole: the very text validated.
+    let (profile, profile_text) = Profile::load_or_builtin_with_text(args.profile.as_deref())?;
     let record = if args.no_record { None } else { args.record.clone().or_else(crate::record::default_path) };
+    if let Some(path) = &args.record {
+        refuse_existing_recording(path)?;
+    }
     let keymap = match &args.keymap {
         Some(path) => Keymap::load(path)?,
         None => Keymap::builtin().context("the built-in key map")?,

@@ -149,10 +149,16 @@ pub struct Spindle {
 impl Profile {
     /// Read and validate a profile file.
     pub fn load(path: &Path) -> Result<Self, ProfileError> {
+        Self::load_with_text(path).map(|(profile, _)| profile)
+    }
+
+    /// `load`, keeping the text that was validated (read once: a recording
+    /// holds exactly the profile the session ran with).
+    pub fn load_with_text(path: &Path) -> Result<(Self, String), ProfileError> {
         let shown = path.display().to_string();
         let text = std::fs::read_to_string(path)
             .map_err(|e| ProfileError::Read { path: shown.clone(), reason: read_failure(&e) })?;
-        Self::from_toml(&text, &shown)
+        Ok((Self::from_toml(&text, &shown)?, text))
     }
 
     /// The built-in reference profile.
@@ -162,9 +168,14 @@ impl Profile {
 
     /// `load` for a path given, `builtin` otherwise.
     pub fn load_or_builtin(path: Option<&Path>) -> Result<Self, ProfileError> {
+        Self::load_or_builtin_with_text(path).map(|(profile, _)| profile)
+    }
+
+    /// `load_or_builtin` with the text that was validated.
+    pub fn load_or_builtin_with_text(path: Option<&Path>) -> Result<(Self, String), ProfileError> {
         match path {
-            Some(path) => Self::load(path),
-            None => Self::builtin(),
+            Some(path) => Self::load_with_text(path),
+            None => Ok((Self::builtin()?, BUILTIN_TEXT.to_string())),
         }
     }
 

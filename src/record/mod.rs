@@ -236,17 +236,36 @@ fn now_ns() -> u64 {
 }
 
 /// Where recordings go by default: `recordings/` in the user's data directory,
-/// one file per session named by its start (UTC).
+/// one file per session named by its start (UTC): see `new_session_path`.
 pub fn default_path() -> Option<PathBuf> {
     let dir = dirs::data_dir()?.join("tendon").join("recordings");
     std::fs::create_dir_all(&dir).ok()?;
-    Some(dir.join(format!("session-{}.mcap", chrono::Utc::now().format("%Y%m%d-%H%M%S"))))
+    Some(new_session_path(&dir))
+}
+
+/// A file name in `dir` that no recording has yet: the start to the millisecond
+/// (UTC), `session-20261216-142039.123.mcap`, and `-2`, `-3`, ... after it when
+/// a console started in the same millisecond took that name. A console restarted
+/// after a crash must not reuse its predecessor's name: the crash is in that file.
+pub fn new_session_path(dir: &Path) -> PathBuf {
+    let stamp = chrono::Utc::now().format("%Y%m%d-%H%M%S%.3f");
+    let free = |name: String| Some(dir.join(name)).filter(|p| std::fs::symlink_metadata(p).is_err());
+    free(format!("session-{stamp}.mcap"))
+        .or_else(|| (2..).find_map(|n| free(format!("session-{stamp}-{n}.mcap"))))
+        .expect("a free name among unboundedly many")
+}
+
+/// Open a new recording file; one that exists already is never truncated (the
+/// error is `AlreadyExists`).
+fn create_new(path: &Path) -> std::io::Result<std::fs::File> {
+    std::fs::OpenOptions::new().write(true).create_new(true).open(path)
 }
 
 impl Recorder {
-    /// Create the file and start the writer thread. `queue` bounds what may wait.
+    /// Create the file, which must not exist yet, and start the writer thread.
+    /// `queue` bounds what may wait.
     pub fn start(path: &Path, session: SessionRecord, queue: usize) -> std::io::Result<Recorder> {
-        let file = std::fs::File::create(path)?;
+        let file = create_new(path)?;
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .profile("")
