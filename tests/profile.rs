@@ -255,3 +255,73 @@ fn syntax_errors_speak_plainly_and_quote_the_line() {
     let (error, _) = refused(&[("hinge_width_mm = 6.0", "hinge_widht_mm = 6.0")]);
     assert!(error.to_string().contains("check the spelling"), "{error}");
 }
+
+#[test]
+fn a_position_motor_id_beyond_the_packs_19_is_refused_at_its_line() {
+    // The setpoint carries 19 positions (docs/protocol.md): id 20 has no place in it.
+    let (error, line) = refused(&[("id = 19, drum_radius_mm = 6.0", "id = 20, drum_radius_mm = 6.0")]);
+    let (field, problem) = problem_at(&error, line);
+    assert_eq!(field, "motors / id");
+    assert_eq!(problem, Problem::MotorIdBeyondPack { motor: 20, max: 19 });
+    let text = error.to_string();
+    assert!(text.contains(&format!("{FILE}:{line}:")), "{text}");
+    assert!(text.contains("is 20; position motors are numbered 1 to 19"), "{text}");
+    // Not also "listed twice", nor its other fields named as another motor's.
+    assert!(!text.contains("listed twice") && !text.contains("motor 19 /"), "{text}");
+    // So no console and no replay is ever built on it.
+    assert!(Profile::from_toml(&edited(&[("id = 19,", "id = 20,")]).0, FILE).is_err());
+}
+
+#[test]
+fn a_travel_beyond_the_encoder_counts_is_refused_naming_travel_mm() {
+    // 85 mm on a 10 mm drum at 4e9 counts a turn: 85 x 4e9 / (2 pi 10) = 5.4e9
+    // counts, beyond the 2^31 - 1 an i32 position holds.
+    let motor7 = "{ id = 7, drum_radius_mm = 10.0, counts_per_rev = 16384,";
+    let (error, line) = refused(&[(motor7, "{ id = 7, drum_radius_mm = 10.0, counts_per_rev = 4000000000,")]);
+    let (field, problem) = problem_at(&error, line);
+    assert_eq!(field, "motor 7 / travel_mm");
+    let Problem::TravelBeyondCounts { counts, max } = problem else { panic!("{problem:?}") };
+    approx::assert_relative_eq!(counts, 85.0 * 4.0e9 / (std::f64::consts::TAU * 10.0), max_relative = 1e-12);
+    assert_eq!(max, f64::from(i32::MAX));
+    let text = error.to_string();
+    assert!(text.contains("travel_mm: reaches"), "{text}");
+    assert!(text.contains("shorten the travel, or check counts_per_rev and drum_radius_mm"), "{text}");
+}
+
+#[test]
+fn a_missing_accel_mm_s2_is_named_with_its_line_and_what_to_write() {
+    let (error, line) = refused(&[(", accel_mm_s2 = 300.0 },", " },")]);
+    let ProfileError::Syntax { line: at, message, .. } = &error else { panic!("{error:?}") };
+    assert_eq!(*at, line, "{error}");
+    assert!(message.contains("missing field `accel_mm_s2`"), "{message}");
+    assert!(message.contains("largest cable acceleration in mm/s^2"), "{message}");
+    assert_eq!(error.to_string().lines().count(), 1, "{error}");
+}
+
+#[test]
+fn a_non_positive_accel_mm_s2_is_refused() {
+    for (value, shown) in [("0.0", 0.0), ("-200.0", -200.0)] {
+        let (error, line) = refused(&[("accel_mm_s2 = 200.0", &format!("accel_mm_s2 = {value}"))]);
+        let (field, problem) = problem_at(&error, line);
+        assert_eq!(field, "motor 1 / accel_mm_s2");
+        assert_eq!(problem, Problem::NotPositive { value: shown, unit: "mm/s^2" });
+    }
+}
+
+#[test]
+fn load_with_text_gives_the_very_text_it_validated() {
+    let dir = std::env::temp_dir().join(format!("tendon-profile-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("robot.toml");
+    let text = format!("# this copy, and no other\n{BUILTIN_TEXT}");
+    std::fs::write(&path, &text).expect("written");
+    let (profile, read) = Profile::load_with_text(&path).expect("valid");
+    assert_eq!(read, text);
+    assert_eq!(profile.source, path.display().to_string());
+    let (_, builtin) = Profile::load_or_builtin_with_text(None).expect("valid");
+    assert_eq!(builtin, BUILTIN_TEXT);
+    // An unreadable file is an error, never an empty profile text.
+    std::fs::remove_file(&path).expect("removed");
+    assert!(matches!(Profile::load_with_text(&path), Err(ProfileError::Read { .. })));
+    let _ = std::fs::remove_dir(dir);
+}

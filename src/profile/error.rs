@@ -58,6 +58,7 @@ pub enum Problem {
     UnknownArm { name: String, known: Vec<String> },
     WrongTool { arm: String, carries: String, needs: String },
     DuplicateMotorId { motor: i64 },
+    MotorIdBeyondPack { motor: i64, max: usize },
     UnknownMotor { motor: i64 },
     MotorUsedTwice { motor: i64, first: String },
     MotorUnused { motor: i64 },
@@ -98,6 +99,10 @@ impl fmt::Display for Problem {
                 write!(f, "arm \"{arm}\" carries {carries}, not {needs}; name the arm that carries the {needs}")
             }
             DuplicateMotorId { motor } => write!(f, "motor {motor} is listed twice; each id must appear once"),
+            MotorIdBeyondPack { motor, max } => write!(
+                f,
+                "is {motor}; position motors are numbered 1 to {max}, their places in the pack's setpoint (docs/protocol.md); the spindle's motor goes under [spindle] only"
+            ),
             UnknownMotor { motor } => {
                 write!(f, "motor {motor} is not in the motor map; add it under [[motors]] or fix the id")
             }

@@ -228,9 +228,26 @@ fn syntax_message(message: &str, text: &str, line: usize) -> String {
         .replace("expected i64", "expected a whole number")
         .replace("expected u8", "expected a whole number");
     let message = if message.starts_with("unknown field") { format!("{message}; check the spelling") } else { message };
+    let message = match message.strip_prefix("missing field `").and_then(|rest| rest.split('`').next()) {
+        Some(field) => match what_to_write(field) {
+            Some(hint) => format!("{message}; {hint}"),
+            None => message,
+        },
+        None => message,
+    };
     match text.lines().nth(line.saturating_sub(1)).map(str::trim) {
         Some(source) if !source.is_empty() => format!("{message} (in `{source}`)"),
         _ => message,
+    }
+}
+
+/// For a field that older profiles lack, what it is and what to write.
+fn what_to_write(field: &str) -> Option<&'static str> {
+    match field {
+        "accel_mm_s2" => Some(
+            "add each motor's largest cable acceleration in mm/s^2, no more than the pack's own ramp (e.g. 10 x speed_mm_s: full speed in 0.1 s)",
+        ),
+        _ => None,
     }
 }
 

@@ -134,9 +134,15 @@ fn motors(c: &mut Checker, raw: &Spanned<Vec<Spanned<RawMotor>>>) -> Vec<Motor> 
     for raw_motor in raw.get_ref() {
         let m = raw_motor.get_ref();
         // Ids index the pack's position array (docs/protocol.md): 1 to 19.
-        let id = c.integer_within(&m.id, "motors / id", 1, MOTORS as i64, "") as MotorId;
-        let field = |key: &str| format!("motor {id} / {key}");
-        if motors.iter().any(|other| other.id == id) {
+        let raw_id = *m.id.get_ref();
+        let in_range = (1..=MOTORS as i64).contains(&raw_id);
+        if !in_range {
+            c.refuse(m.id.span(), "motors / id", Problem::MotorIdBeyondPack { motor: raw_id, max: MOTORS });
+        }
+        let id = raw_id.clamp(1, MOTORS as i64) as MotorId;
+        // Named as written: an id out of range is not also "listed twice".
+        let field = |key: &str| format!("motor {raw_id} / {key}");
+        if in_range && motors.iter().any(|other| other.id == id) {
             c.refuse(m.id.span(), &field("id"), Problem::DuplicateMotorId { motor: i64::from(id) });
         }
         let drum_radius = c.positive(&m.drum_radius_mm, &field("drum_radius_mm"), "mm");
