@@ -149,10 +149,16 @@ pub struct Spindle {
 impl Profile {
     /// Read and validate a profile file.
     pub fn load(path: &Path) -> Result<Self, ProfileError> {
+        Self::load_with_text(path).map(|(profile, _)| profile)
+    }
+
+    /// `load`, keeping the text that was validated (read once: a recording
+    /// holds exactly the profile the session ran with).
+    pub fn load_with_text(path: &Path) -> Result<(Self, String), ProfileError> {
         let shown = path.display().to_string();
         let text = std::fs::read_to_string(path)
             .map_err(|e| ProfileError::Read { path: shown.clone(), reason: read_failure(&e) })?;
-        Self::from_toml(&text, &shown)
+        Ok((Self::from_toml(&text, &shown)?, text))
     }
 
     /// The built-in reference profile.
@@ -162,9 +168,14 @@ impl Profile {
 
     /// `load` for a path given, `builtin` otherwise.
     pub fn load_or_builtin(path: Option<&Path>) -> Result<Self, ProfileError> {
+        Self::load_or_builtin_with_text(path).map(|(profile, _)| profile)
+    }
+
+    /// `load_or_builtin` with the text that was validated.
+    pub fn load_or_builtin_with_text(path: Option<&Path>) -> Result<(Self, String), ProfileError> {
         match path {
-            Some(path) => Self::load(path),
-            None => Self::builtin(),
+            Some(path) => Self::load_with_text(path),
+            None => Ok((Self::builtin()?, BUILTIN_TEXT.to_string())),
         }
     }
 
@@ -217,9 +228,26 @@ fn syntax_message(message: &str, text: &str, line: usize) -> String {
         .replace("expected i64", "expected a whole number")
         .replace("expected u8", "expected a whole number");
     let message = if message.starts_with("unknown field") { format!("{message}; check the spelling") } else { message };
+    let message = match message.strip_prefix("missing field `").and_then(|rest| rest.split('`').next()) {
+        Some(field) => match what_to_write(field) {
+            Some(hint) => format!("{message}; {hint}"),
+            None => message,
+        },
+        None => message,
+    };
     match text.lines().nth(line.saturating_sub(1)).map(str::trim) {
         Some(source) if !source.is_empty() => format!("{message} (in `{source}`)"),
         _ => message,
+    }
+}
+
+/// For a field that older profiles lack, what it is and what to write.
+fn what_to_write(field: &str) -> Option<&'static str> {
+    match field {
+        "accel_mm_s2" => Some(
+            "add each motor's largest cable acceleration in mm/s^2, no more than the pack's own ramp (e.g. 10 x speed_mm_s: full speed in 0.1 s)",
+        ),
+        _ => None,
     }
 }
 
