@@ -5,12 +5,13 @@
 //! keeps a tight-cornered path within tolerance; CSV and G-code plan as TOML does.
 
 use std::path::Path;
+use tendon::cables::cable_lengths;
 use tendon::kinematics::tool_pose;
 use tendon::math::{Vec3, deg};
 use tendon::path::plan::{CUT_AXIS_LIMIT_DEG, distance_to_segment};
 use tendon::path::{ListOptions, Motion, Plan, Planner, Sequence, SequenceError, StageKind};
 use tendon::profile::Profile;
-use tendon::shape::SECTIONS;
+use tendon::shape::{ArmShape, SECTIONS};
 
 const EXAMPLE: &str = include_str!("../profiles/paths/sample-removal.toml");
 
@@ -304,4 +305,223 @@ fn an_unknown_arm_or_a_spindle_too_fast_fails_the_preflight_at_its_stage() {
     let plan = self::plan(&edited("rpm = 8000", "rpm = 20000"));
     let f = plan.failures.first().expect("fails");
     assert!(f.reason.contains("above the spindle's 12000 rpm"), "{f}");
+}
+
+/// Each cable's length at the arm's start and at each of its points, with
+/// their times, from the shapes through the cable model (not the planner's
+/// own numbers): (time, lengths).
+fn cable_history(
+    profile: &Profile,
+    plan: &Plan,
+    arm: usize,
+    start: (f64, &ArmShape),
+) -> Vec<(f64, tendon::cables::CableLengths)> {
+    let a = &profile.arms[arm];
+    std::iter::once((start.0, cable_lengths(a, start.1)))
+        .chain(plan.points.iter().filter(|p| p.arm == arm).map(|p| (p.time, cable_lengths(a, &p.shape))))
+        .collect()
+}
+
+fn limits(profile: &Profile, arm: usize) -> Vec<tendon::profile::Motor> {
+    profile.arms[arm].cables.iter().map(|c| *profile.motor(c.motor).expect("a motor")).collect()
+}
+
+/// A move of one arm: to `at`, then a turn there to `axis`.
+fn turn(arm: &str, at: &str, axis: &str) -> Sequence {
+    let text = format!(
+        "name = \"turn\"\n[[stages]]\nkind = \"move\"\narm = \"{arm}\"\nfeed_mm_s = 5.0\nwaypoints = [[{at}], [{at}, {axis}]]\n"
+    );
+    Sequence::from_toml(&text, "turn.toml").expect("reads")
+}
+
+#[test]
+fn a_turn_in_place_is_sampled_checked_and_timed_along_the_way() {
+    let profile = profile();
+    // The grinder tilting 45 degrees; the gripper tilting 30 (one of its cables
+    // pays out and back on the way, so its ends understate it).
+    for (arm, at, axis) in
+        [("left", "-80.0, 0.0, 530.0", "0.5, 0.5, 0.707"), ("right", "30.0, 0.0, 530.0", "0.0, 0.5, 0.866")]
+    {
+        let sequence = turn(arm, at, axis);
+        let plan = plan(&sequence);
+        assert!(plan.passed(), "{:?}", plan.failures);
+        let a = profile.arms.iter().position(|x| x.name == arm).expect("the arm");
+        let pa = &profile.arms[a];
+        let motors = limits(&profile, a);
+        let first = plan.points.iter().position(|p| p.waypoint == Some(1)).expect("the first waypoint");
+        let turn = &plan.points[first..];
+        assert!(turn.len() > 10, "{arm}: {} points in the turn", turn.len());
+        let at = turn[0].tip;
+        for pair in turn.windows(2) {
+            let (p, q) = (&pair[0], &pair[1]);
+            let (lp, lq) = (cable_lengths(pa, &p.shape), cable_lengths(pa, &q.shape));
+            // Sampled every 0.5 mm of cable.
+            assert!((lq - lp).amax() <= 0.5 + 1e-9, "{arm}: {} mm of cable between points", (lq - lp).amax());
+            // Where the console drives the arm between these points (the
+            // straight shape-space line, linearly in time), the tip stays at the
+            // turn's point and no cable runs faster than its limit (within what
+            // the cable model's curvature adds inside one interval).
+            let n = 16;
+            let mut before = lp;
+            for j in 1..=n {
+                let f = f64::from(j) / f64::from(n);
+                let shape = tendon::path::plan::lerp(&p.shape, &q.shape, f);
+                let tip = tool_pose(pa, &shape).translation.vector;
+                assert!((tip - at).norm() <= sequence.tolerance + 0.02, "{arm}: tip {} mm off", (tip - at).norm());
+                let cables = cable_lengths(pa, &shape);
+                let dt = (q.time - p.time) / f64::from(n);
+                for (c, m) in motors.iter().enumerate() {
+                    let speed = (cables[c] - before[c]).abs() / dt;
+                    assert!(speed <= m.speed_limit * 1.005, "{arm}: cable {} at {speed} mm/s", c + 1);
+                }
+                before = cables;
+            }
+        }
+        // It takes no less than the quickest rest-to-rest move of its busiest
+        // cable (its whole travel D, there and back included, within its limits v
+        // and a: D / v + v / a, or 2 sqrt(D / a) if it never reaches v), and not
+        // much more (the arm's speed in shape space is one for the whole turn, and
+        // the bends at the points the refinement added slow it).
+        let history: Vec<_> = turn.iter().map(|p| cable_lengths(pa, &p.shape)).collect();
+        let quickest = motors
+            .iter()
+            .enumerate()
+            .map(|(c, m)| {
+                let travel: f64 = history.windows(2).map(|w| (w[1][c] - w[0][c]).abs()).sum();
+                let (v, acc) = (m.speed_limit, m.accel_limit);
+                if travel >= v * v / acc { travel / v + v / acc } else { 2.0 * (travel / acc).sqrt() }
+            })
+            .fold(0.0, f64::max);
+        let took = turn[turn.len() - 1].time - turn[0].time;
+        assert!(took >= quickest * (1.0 - 1e-9) && took < 2.0 * quickest, "{arm}: {took} s, at least {quickest} s");
+    }
+}
+
+#[test]
+fn every_motion_starts_and_ends_at_rest_within_each_cables_acceleration_limit() {
+    let profile = profile();
+    let text = "name = \"legs\"\n[[stages]]\nkind = \"move\"\narm = \"left\"\nfeed_mm_s = 15.0\nwaypoints = [[-80.0, 0.0, 540.0], [-80.0, -20.0, 540.0], [-60.0, -20.0, 540.0, 0.2, 0.0, 0.98]]\n";
+    let sequence = Sequence::from_toml(text, "legs.toml").expect("reads");
+    let plan = plan(&sequence);
+    assert!(plan.passed(), "{:?}", plan.failures);
+    let a = 0;
+    let pa = &profile.arms[a];
+    let motors = limits(&profile, a);
+    let history = cable_history(&profile, &plan, a, (0.0, &pa.home));
+    // Speeds over each interval, at rest before the start and after the end.
+    let mut speeds = vec![(0.0, tendon::cables::CableLengths::zeros())];
+    for w in history.windows(2) {
+        let dt = w[1].0 - w[0].0;
+        assert!(dt > 0.0);
+        speeds.push((dt, (w[1].1 - w[0].1) / dt));
+    }
+    speeds.push((0.0, tendon::cables::CableLengths::zeros()));
+    // At every point: the change of each cable's speed over the time between
+    // the middles of the intervals either side (the second difference).
+    let mut largest: f64 = 0.0;
+    for (k, w) in speeds.windows(2).enumerate() {
+        let span = 0.5 * (w[0].0 + w[1].0);
+        for (c, m) in motors.iter().enumerate() {
+            let accel = (w[1].1[c] - w[0].1[c]).abs() / span;
+            largest = largest.max(accel);
+            assert!(
+                accel <= m.accel_limit * (1.0 + 1e-6),
+                "cable {} at {accel} mm/s^2 (limit {}) at point {k}",
+                c + 1,
+                m.accel_limit
+            );
+            assert!(w[1].1[c].abs() <= m.speed_limit * (1.0 + 1e-9));
+        }
+    }
+    assert!(plan.max_cable_accel.mm_s2 >= largest * (1.0 - 1e-9), "{} < {largest}", plan.max_cable_accel.mm_s2);
+    // At each waypoint the arm is at rest: slowing at no more than the limit
+    // from the interval's start, its mean speed over the last one is at most
+    // a dt / 2 (and likewise speeding up from it).
+    let ends: Vec<usize> =
+        plan.points.iter().enumerate().filter(|(_, p)| p.waypoint.is_some()).map(|(i, _)| i + 1).collect();
+    assert_eq!(ends.len(), 3);
+    for &k in &ends {
+        for side in [&speeds[k], &speeds[k + 1]] {
+            for (c, m) in motors.iter().enumerate() {
+                assert!(
+                    side.1[c].abs() <= 0.5 * m.accel_limit * side.0 * (1.0 + 1e-6),
+                    "cable {} moving at a waypoint",
+                    c + 1
+                );
+            }
+        }
+    }
+    // Between them the arm does reach the feed: the 20 mm legs take no less than
+    // their length over the feed, and the ramps add only a little.
+    let times: Vec<f64> = ends.iter().map(|&k| plan.points[k - 1].time).collect();
+    for leg in times.windows(2) {
+        let took = leg[1] - leg[0];
+        assert!((20.0 / 15.0..1.1 * 20.0 / 15.0).contains(&took), "a leg took {took} s");
+    }
+}
+
+/// The largest second difference of any cable's length over the points' times
+/// (at rest before the first and after the last), with its limit: (mm/s^2, limit).
+fn hardest_acceleration(profile: &Profile, plan: &Plan, arm: usize) -> (f64, f64) {
+    let motors = limits(profile, arm);
+    let history = cable_history(profile, plan, arm, (0.0, &profile.arms[arm].home));
+    let mut speeds = vec![(0.0, tendon::cables::CableLengths::zeros())];
+    speeds.extend(history.windows(2).map(|w| (w[1].0 - w[0].0, (w[1].1 - w[0].1) / (w[1].0 - w[0].0))));
+    speeds.push((0.0, tendon::cables::CableLengths::zeros()));
+    // (ratio to the limit, mm/s^2, limit)
+    let mut worst = (0.0, 0.0, 0.0);
+    for w in speeds.windows(2) {
+        for (c, m) in motors.iter().enumerate() {
+            let accel = (w[1].1[c] - w[0].1[c]).abs() / (0.5 * (w[0].0 + w[1].0));
+            if accel / m.accel_limit > worst.0 {
+                worst = (accel / m.accel_limit, accel, m.accel_limit);
+            }
+        }
+    }
+    (worst.1, worst.2)
+}
+
+#[test]
+fn a_path_bending_too_sharply_for_its_feed_fails_on_acceleration_and_says_what_feed_would_do() {
+    // The refinement keeps this zigzag within 0.1 mm with many solved points;
+    // the path bends at each, and at 10 mm/s a cable's speed changes there
+    // faster than its motor may.
+    let zigzag = |feed: f64| {
+        let mut points = String::new();
+        for k in 0..8 {
+            let y = if k % 2 == 0 { -10.0 } else { 10.0 };
+            points += &format!("[{:.1}, {y:.1}, 540.0], ", -110.0 + 8.0 * f64::from(k));
+        }
+        let text = format!(
+            "name = \"zigzag\"\ntolerance_mm = 0.1\n[[stages]]\nkind = \"move\"\narm = \"left\"\nfeed_mm_s = {feed}\nwaypoints = [{points}]\n"
+        );
+        Sequence::from_toml(&text, "zigzag.toml").expect("reads")
+    };
+    let profile = profile();
+    let fast = plan(&zigzag(10.0));
+    let f = fast.failures.first().expect("it fails");
+    assert!(f.reason.contains("would accelerate at") && f.reason.contains("lower the feed to"), "{f}");
+    // The acceleration it names is the one the planned points have.
+    let named: f64 = f
+        .reason
+        .split("accelerate at ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .expect("a value");
+    let (found, limit) = hardest_acceleration(&profile, &fast, 0);
+    assert!(found > limit && (named - found).abs() < 0.05 * found, "named {named}, found {found} (limit {limit})");
+    // The feed it names passes, and its points are within every limit.
+    let feed: f64 = f
+        .reason
+        .split("lower the feed to ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .expect("a feed");
+    assert!(feed > 5.0 && feed < 10.0, "{feed}");
+    let slower = plan(&zigzag(feed));
+    assert!(slower.passed(), "{:?}", slower.failures);
+    let (found, limit) = hardest_acceleration(&profile, &slower, 0);
+    assert!(found <= limit * (1.0 + 1e-6), "{found} mm/s^2 (limit {limit})");
 }

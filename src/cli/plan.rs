@@ -97,6 +97,17 @@ pub fn summary(profile: &Profile, sequence: &Sequence, plan: &Plan) -> String {
             c.mm_s
         );
     }
+    let c = plan.max_cable_accel;
+    if let Some(arm) = profile.arms.get(c.arm) {
+        let motor = arm.cables[c.cable].motor;
+        let limit = profile.motor(motor).map_or(f64::NAN, |m| m.accel_limit);
+        s += &format!(
+            "  hardest cable acceleration: {} arm cable {} (motor {motor}) at {:.1} mm/s^2 (limit {limit} mm/s^2)\n",
+            arm.name,
+            c.cable + 1,
+            c.mm_s2
+        );
+    }
     if plan.min_clearance.is_finite() {
         s += &format!("  closest approach of the arms: {:.1} mm beyond the clearance margin\n", plan.min_clearance);
     }
@@ -140,6 +151,7 @@ fn to_json(profile: &Profile, sequence: &Sequence, plan: &Plan) -> serde_json::V
         })
         .collect();
     let c = plan.max_cable_speed;
+    let ca = plan.max_cable_accel;
     json!({
         "sequence": sequence.name,
         "source": sequence.source,
@@ -156,6 +168,7 @@ fn to_json(profile: &Profile, sequence: &Sequence, plan: &Plan) -> serde_json::V
         "max_deviation_mm": plan.max_deviation,
         "max_cut_axis_error_deg": plan.max_cut_axis_error,
         "max_cable_speed": { "mm_s": c.mm_s, "arm": profile.arms.get(c.arm).map(|a| a.name.clone()), "cable": c.cable + 1 },
+        "max_cable_accel": { "mm_s2": ca.mm_s2, "arm": profile.arms.get(ca.arm).map(|a| a.name.clone()), "cable": ca.cable + 1 },
         "min_clearance_mm": if plan.min_clearance.is_finite() { json!(plan.min_clearance) } else { json!(null) },
         "events": plan.events.iter().map(|e| json!({ "time_s": e.time, "stage": e.stage + 1, "action": e.act.describe() })).collect::<Vec<_>>(),
         "points": points,

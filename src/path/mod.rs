@@ -6,6 +6,7 @@ mod csv;
 mod file;
 mod gcode;
 pub mod plan;
+pub mod timing;
 
 use crate::math::Vec3;
 use std::path::Path;

@@ -3,23 +3,32 @@
 //! Every waypoint is solved by the incremental IK from the shape before it
 //! (across stages and arms, the other arm held where it is as an obstacle).
 //! Between solved shapes the arm follows the straight line in shape space (the
-//! seed's eq. 12, in the singularity-free (u, v)), sampled every `sample_mm`.
+//! seed's eq. 12, in the singularity-free (u, v)), sampled every `sample_mm` of
+//! tip motion and of the largest cable change (so a turn in place is sampled too).
 //! Interpolation is not trusted blindly: wherever a sample's tip strays from the
 //! drawn segment by more than the tolerance (or, in a cut, its axis from the
 //! tool axis by more than half the 0.1 degree allowed), the segment's midpoint is
 //! solved too and both halves are checked again.
 //!
+//! Each motion between the file's waypoints starts and ends at rest: it speeds
+//! up and slows down along its path (`timing`) within every cable's
+//! acceleration limit, at the stage's feed between, or in a turn in place as
+//! fast as its fastest cable allows over every pair of neighbouring samples.
+//!
 //! Every sample is then checked against the limits: cable travel, cable speed at
-//! the stage's feed, the tool axis during cuts, and the clearance between the
-//! arms. The first failure stops the plan and says where and why.
+//! the stage's feed, cable acceleration (the second difference of its length
+//! over the samples' times, which is what the console's linear interpolation
+//! between points asks), the tool axis during cuts, and the clearance between
+//! the arms. The first failure stops the plan and says where and why.
 
+use super::timing::Trapezoid;
 use super::{Act, Motion, Sequence, StageKind};
 use crate::cables::{CableLengths, cable_lengths, straight_lengths};
 use crate::ik::{Mode, Obstacle, Request, Settings, Target, solve};
 use crate::kinematics::{body, tool_pose};
 use crate::math::{Rotation, Vec3, deg};
 use crate::motors::{arm_motors, to_counts};
-use crate::profile::{Profile, Tool};
+use crate::profile::{Arm, Profile, Tool};
 use crate::shape::{ArmShape, CABLES};
 use std::fmt;
 
@@ -93,6 +102,17 @@ pub struct CableSpeed {
     pub cable: usize,
 }
 
+/// The largest cable acceleration of the plan, at the resolution of its points
+/// (the second difference of cable length over their times; every motion
+/// between the file's waypoints starts and ends at rest).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CableAccel {
+    pub mm_s2: f64,
+    pub arm: usize,
+    /// 0-based cable of that arm.
+    pub cable: usize,
+}
+
 #[derive(Debug, Clone)]
 pub struct Plan {
     pub name: String,
@@ -102,6 +122,7 @@ pub struct Plan {
     pub failures: Vec<Failure>,
     pub total_time: f64,
     pub max_cable_speed: CableSpeed,
+    pub max_cable_accel: CableAccel,
     /// Largest angle between the tool axis and the sequence's tool axis during cuts, degrees.
     pub max_cut_axis_error: f64,
     /// Largest tip deviation from the drawn path: during cuts, elsewhere, mm.
@@ -142,6 +163,30 @@ struct Node {
     target: Target,
 }
 
+/// A sample of a segment, before it is timed.
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    /// Distance from the segment's start: drawn mm, or shape-space radians in a turn in place.
+    along: f64,
+    shape: ArmShape,
+    /// The point of the drawn path, and the tool rotation asked for there.
+    target: Vec3,
+    rotation: Rotation,
+    cables: CableLengths,
+    /// The end of a refined piece: solved by the IK.
+    solved: bool,
+}
+
+/// A sample at its time from the segment's start.
+#[derive(Debug, Clone, Copy)]
+struct Timed {
+    sample: Sample,
+    time: f64,
+    /// Each cable's speed from the sample before, were the path there run at the
+    /// stage's feed (0 in a turn in place, which has no feed).
+    at_feed: CableLengths,
+}
+
 /// What a stage's motion is checked against.
 struct Rules {
     tolerance: f64,
@@ -174,6 +219,7 @@ impl<'a> Planner<'a> {
                 failures: Vec::new(),
                 total_time: 0.0,
                 max_cable_speed: CableSpeed::default(),
+                max_cable_accel: CableAccel::default(),
                 max_cut_axis_error: 0.0,
                 max_cut_deviation: 0.0,
                 max_deviation: 0.0,
@@ -206,9 +252,10 @@ struct Run<'p, 'a> {
     targets: Vec<Target>,
     plan: Plan,
     time: f64,
-    /// The stage's first cable too fast (where, which cable), and the largest
-    /// ratio of cable speed to its limit in the stage: cable speeds scale with
-    /// the feed, so feed / ratio is the feed that keeps every cable within.
+    /// The stage's first cable too fast or too hard accelerated at its feed
+    /// (where, which cable), and the largest factor by which the feed is over:
+    /// cable speeds scale with the feed (and cruising accelerations with its
+    /// square), so feed / factor is the feed that keeps every cable within.
     too_fast: Option<(usize, Option<usize>, String)>,
     worst_ratio: f64,
 }
@@ -332,7 +379,8 @@ impl Run<'_, '_> {
     }
 
     /// Move arm `a` from where it is to `target` (to `shape` exactly, if given),
-    /// refining and sampling the way, and check every sample.
+    /// refining and sampling the way, time it from rest to rest, and check every
+    /// sample.
     #[allow(clippy::too_many_arguments)]
     fn segment(
         &mut self,
@@ -356,24 +404,40 @@ impl Run<'_, '_> {
         self.refine(a, start, end, rules, 0, &mut nodes)
             .map_err(|r| self.fail(index, line, waypoint.map(|w| w.0), format!("on the way there: {r}")))?;
         nodes.push(end);
-        let (from, to) = (start.target.position, target.position);
-        for (n, pair) in nodes.windows(2).enumerate() {
-            let last = n + 2 == nodes.len();
-            let at = (waypoint.map(|w| w.0), last);
-            self.sample(index, a, motion, feed, pair[0], pair[1], (from, to), at, line, rules)?;
-            if !last {
-                self.plan.inserted += 1;
-            }
-        }
+        self.plan.inserted += nodes.len() - 2;
+        let path = self.path(a, &nodes);
+        let turn = (target.position - start.target.position).norm() <= 1e-9;
+        let timed = self.time(index, a, feed, turn, &path, (line, waypoint.map(|w| w.0)))?;
+        let drawn = (start.target.position, target.position);
+        self.check(index, a, motion, &timed, drawn, (line, waypoint.map(|w| w.0)), rules)?;
         self.shapes[a] = end.shape;
         self.targets[a] = target;
         Ok(())
     }
 
-    /// Samples along the straight line in shape space from `a` to `b`.
-    fn samples(&self, a: &Node, b: &Node) -> usize {
+    /// Samples along the straight line in shape space from `a` to `b`: every
+    /// `sample_mm` of tip motion, and of the largest change of any cable
+    /// between neighbouring samples (so that a turn in place is sampled too).
+    fn samples(&self, arm: &Arm, a: &Node, b: &Node) -> usize {
+        let step = self.planner.sample_mm;
         let length = (b.target.position - a.target.position).norm();
-        ((length / self.planner.sample_mm).ceil() as usize).max(1)
+        let ends = (cable_lengths(arm, &b.shape) - cable_lengths(arm, &a.shape)).amax();
+        let mut n = ((length.max(ends) / step).ceil() as usize).max(1);
+        // A cable may pay out and back between the ends: look at the samples.
+        for _ in 0..4 {
+            let mut before = cable_lengths(arm, &a.shape);
+            let mut largest: f64 = 0.0;
+            for j in 1..=n {
+                let cables = cable_lengths(arm, &lerp(&a.shape, &b.shape, j as f64 / n as f64));
+                largest = largest.max((cables - before).amax());
+                before = cables;
+            }
+            if largest <= step * (1.0 + 1e-9) {
+                break;
+            }
+            n = (n as f64 * largest / step).ceil() as usize;
+        }
+        n
     }
 
     /// Insert solved midpoints until every sample keeps to the path.
@@ -387,7 +451,7 @@ impl Run<'_, '_> {
         out: &mut Vec<Node>,
     ) -> Result<(), String> {
         let profile_arm = &self.planner.profile.arms[arm];
-        let n = self.samples(&a, &b);
+        let n = self.samples(profile_arm, &a, &b);
         let strays = (1..n).any(|j| {
             let f = j as f64 / n as f64;
             let pose = tool_pose(profile_arm, &lerp(&a.shape, &b.shape, f));
@@ -409,20 +473,165 @@ impl Run<'_, '_> {
         self.refine(arm, mid, b, rules, depth + 1, out)
     }
 
-    /// Sample the shape-space line from `a` to `b` at the feed, check each
-    /// sample, and add them to the plan.
+    /// The samples of the shape-space lines through `nodes`, from the first
+    /// node (included) to the last, with their distance along the segment:
+    /// drawn mm, or in a turn in place (no tip motion) shape-space radians.
+    fn path(&self, a: usize, nodes: &[Node]) -> Vec<Sample> {
+        let arm = &self.planner.profile.arms[a];
+        let turn = (nodes[nodes.len() - 1].target.position - nodes[0].target.position).norm() <= 1e-9;
+        let first = &nodes[0];
+        let mut path = vec![Sample {
+            along: 0.0,
+            shape: first.shape,
+            target: first.target.position,
+            rotation: first.target.rotation,
+            cables: cable_lengths(arm, &first.shape),
+            solved: true,
+        }];
+        for pair in nodes.windows(2) {
+            let (p, q) = (&pair[0], &pair[1]);
+            let n = self.samples(arm, p, q);
+            for j in 1..=n {
+                let f = j as f64 / n as f64;
+                let shape = lerp(&p.shape, &q.shape, f);
+                let target = p.target.position + (q.target.position - p.target.position) * f;
+                let last = path[path.len() - 1];
+                let step = if turn { (shape.0 - last.shape.0).norm() } else { (target - last.target).norm() };
+                path.push(Sample {
+                    along: last.along + step,
+                    shape,
+                    target,
+                    rotation: p.target.rotation.slerp(&q.target.rotation, f),
+                    cables: cable_lengths(arm, &shape),
+                    solved: j == n,
+                });
+            }
+        }
+        path
+    }
+
+    /// Time `path` from rest to rest: at the feed (a turn in place: as fast as
+    /// its cables allow, over every pair of neighbouring samples), speeding up
+    /// and slowing down within every cable's acceleration limit. Returns the
+    /// samples (those of `path`, and more in the ramps) with their times from
+    /// the segment's start.
+    fn time(
+        &mut self,
+        index: usize,
+        a: usize,
+        feed: f64,
+        turn: bool,
+        path: &[Sample],
+        (line, waypoint): (usize, Option<usize>),
+    ) -> Result<Vec<Timed>, Box<Failure>> {
+        let profile = self.planner.profile;
+        let arm = &profile.arms[a];
+        let Some(motors) = arm_motors(profile, arm) else { return Ok(Vec::new()) };
+        let length = path[path.len() - 1].along;
+        // Each cable's change per unit along the path on every interval (at a
+        // rate v along it, the cable runs at slope * v), and at every sample
+        // between two the change of that slope per unit along (at a constant
+        // rate v, the cable accelerates at bend * v^2 there).
+        let slopes: Vec<(f64, CableLengths)> = path
+            .windows(2)
+            .map(|w| {
+                let step = w[1].along - w[0].along;
+                let slope = if step > 0.0 { (w[1].cables - w[0].cables) / step } else { CableLengths::zeros() };
+                (step, slope)
+            })
+            .collect();
+        let (mut top, mut gentle) = (f64::INFINITY, f64::INFINITY);
+        // The worst bend at the feed: (ratio to the limit, cable, mm/s^2).
+        let mut bent = (0.0, 0, 0.0);
+        for (k, (step, slope)) in slopes.iter().enumerate() {
+            for (c, m) in motors.iter().enumerate() {
+                top = top.min(m.speed_limit / slope[c].abs());
+                gentle = gentle.min(m.accel_limit / slope[c].abs());
+                if let Some((next, after)) = slopes.get(k + 1)
+                    && step + next > 0.0
+                {
+                    let bend = (after[c] - slope[c]).abs() / (0.5 * (step + next));
+                    top = top.min((m.accel_limit / bend).sqrt());
+                    let at_feed = bend * feed * feed;
+                    if at_feed / m.accel_limit > bent.0 {
+                        bent = (at_feed / m.accel_limit, c, at_feed);
+                    }
+                }
+            }
+        }
+        let describe = |(_, c, value): (f64, usize, f64)| {
+            let m = motors[c];
+            format!(
+                "cable {} (motor {}) would accelerate at {value:.0} mm/s^2, above its limit of {} mm/s^2",
+                c + 1,
+                m.id,
+                m.accel_limit
+            )
+        };
+        // At the feed, the path's bends ask more than a cable's limit: that
+        // grows with the feed squared, so the stage's feed is to be lowered.
+        if !turn && bent.0 > 1.0 + 1e-9 {
+            self.worst_ratio = self.worst_ratio.max(bent.0.sqrt());
+            if self.too_fast.is_none() {
+                self.too_fast = Some((line, waypoint, format!("{},", describe(bent))));
+            }
+        }
+        let rate = if turn { top.min(1e6) } else { feed };
+        // The bends add to the acceleration in the ramps too: start a little
+        // below, and ramp more gently until every sample is within.
+        let mut accel = 0.9 * gentle.min(1e9);
+        let mut attempts = 0;
+        loop {
+            let trapezoid = Trapezoid::new(length, rate, accel);
+            let timed = timed_samples(arm, path, &trapezoid, (!turn).then_some(feed));
+            let accels = cable_accels(&timed);
+            let mut ramp = (0.0, 0, 0.0);
+            for (i, accel) in accels.iter().enumerate() {
+                // What cruising asks was checked above.
+                let cruising = i > 0
+                    && i + 1 < timed.len()
+                    && trapezoid.cruising(timed[i - 1].time)
+                    && trapezoid.cruising(timed[i + 1].time);
+                for (c, m) in motors.iter().enumerate() {
+                    let ratio = accel[c].abs() / m.accel_limit;
+                    if !cruising && ratio > ramp.0 {
+                        ramp = (ratio, c, accel[c].abs());
+                    }
+                }
+            }
+            if ramp.0 > 1.0 + 1e-9 {
+                if attempts < 12 {
+                    attempts += 1;
+                    accel /= ramp.0 * 1.02;
+                    continue;
+                }
+                let why = format!(
+                    "{}, however gently it starts and stops: the path bends too sharply here; add waypoints",
+                    describe(ramp)
+                );
+                return Err(self.fail(index, line, waypoint, why));
+            }
+            for accel in &accels {
+                for (c, value) in accel.iter().enumerate() {
+                    if value.abs() > self.plan.max_cable_accel.mm_s2 {
+                        self.plan.max_cable_accel = CableAccel { mm_s2: value.abs(), arm: a, cable: c };
+                    }
+                }
+            }
+            return Ok(timed);
+        }
+    }
+
+    /// Check every timed sample of a segment and add it to the plan.
     #[allow(clippy::too_many_arguments)]
-    fn sample(
+    fn check(
         &mut self,
         index: usize,
         arm_index: usize,
         motion: Motion,
-        feed: f64,
-        a: Node,
-        b: Node,
+        timed: &[Timed],
         drawn: (Vec3, Vec3),
-        (waypoint, reaches): (Option<usize>, bool),
-        line: usize,
+        (line, waypoint): (usize, Option<usize>),
         rules: &Rules,
     ) -> Outcome {
         let profile = self.planner.profile;
@@ -432,29 +641,22 @@ impl Run<'_, '_> {
         let other = (0..self.shapes.len())
             .find(|&i| i != arm_index)
             .map(|i| (profile.arms[i].name.clone(), body(&profile.arms[i], &self.shapes[i])));
-        let n = self.samples(&a, &b);
-        let length = (b.target.position - a.target.position).norm();
-        let mut before = cable_lengths(arm, &a.shape);
-        // A pure turn has no length to feed along: it goes at the cables' limits.
-        let end = cable_lengths(arm, &b.shape);
-        let cable_time = (0..CABLES).map(|c| (end[c] - before[c]).abs() / motors[c].speed_limit).fold(0.0, f64::max);
-        let duration = if length > 1e-9 { length / feed } else { cable_time };
-        let dt = duration / n as f64;
-        for j in 1..=n {
-            let f = j as f64 / n as f64;
-            let shape = lerp(&a.shape, &b.shape, f);
+        let start_time = self.time;
+        for (j, pair) in timed.windows(2).enumerate() {
+            let (before, sample) = (&pair[0], &pair[1]);
+            let s = &sample.sample;
+            let shape = s.shape;
             let pose = tool_pose(arm, &shape);
             let tip = pose.translation.vector;
             let tip_axis = pose.rotation * Vec3::z();
-            let target = a.target.position + (b.target.position - a.target.position) * f;
-            let axis = a.target.rotation.slerp(&b.target.rotation, f) * Vec3::z();
-            let cables = cable_lengths(arm, &shape);
-            let solved = j == n;
-            let is_waypoint = solved && reaches;
-            let error =
-                if solved { (tip - b.target.position).norm() } else { distance_to_segment(tip, drawn.0, drawn.1) };
+            let axis = s.rotation * Vec3::z();
+            let cables = s.cables;
+            let solved = s.solved;
+            let is_waypoint = j + 2 == timed.len();
+            let error = if solved { (tip - s.target).norm() } else { distance_to_segment(tip, drawn.0, drawn.1) };
             let fail = |s: &Self, why: String| s.fail(index, line, waypoint, why);
             let change = cables - straight;
+            let dt = sample.time - before.time;
             for c in 0..CABLES {
                 let m = motors[c];
                 if !m.within_travel(change[c]) {
@@ -462,22 +664,31 @@ impl Run<'_, '_> {
                         format!("cable {} (motor {}) would pass its travel limit ({:+.1} mm)", c + 1, m.id, change[c]);
                     return Err(fail(self, why));
                 }
-                let speed = if dt > 0.0 { (cables[c] - before[c]).abs() / dt } else { 0.0 };
+                let speed = if dt > 0.0 { (cables[c] - before.sample.cables[c]).abs() / dt } else { 0.0 };
                 if speed > self.plan.max_cable_speed.mm_s {
                     self.plan.max_cable_speed = CableSpeed { mm_s: speed, arm: arm_index, cable: c };
                 }
-                let ratio = speed / m.speed_limit;
-                if ratio > 1.0 + 1e-9 && length > 1e-9 {
+                let at_feed = sample.at_feed[c];
+                let ratio = at_feed / m.speed_limit;
+                if ratio > 1.0 + 1e-9 {
                     self.worst_ratio = self.worst_ratio.max(ratio);
                     if self.too_fast.is_none() {
                         let why = format!(
-                            "cable {} (motor {}) would run at {speed:.1} mm/s, above its limit of {} mm/s,",
+                            "cable {} (motor {}) would run at {at_feed:.1} mm/s, above its limit of {} mm/s,",
                             c + 1,
                             m.id,
                             m.speed_limit
                         );
                         self.too_fast = Some((line, waypoint, why));
                     }
+                } else if speed > m.speed_limit * (1.0 + 1e-9) {
+                    let why = format!(
+                        "cable {} (motor {}) would run at {speed:.1} mm/s, above its limit of {} mm/s",
+                        c + 1,
+                        m.id,
+                        m.speed_limit
+                    );
+                    return Err(fail(self, why));
                 }
             }
             if let Some(keep) = rules.cut_axis {
@@ -521,13 +732,12 @@ impl Run<'_, '_> {
                 );
                 return Err(fail(self, why));
             }
-            self.time += dt;
             self.plan.points.push(PlanPoint {
-                time: self.time,
+                time: start_time + sample.time,
                 arm: arm_index,
                 stage: index,
                 motion,
-                target,
+                target: s.target,
                 axis,
                 shape,
                 tip,
@@ -538,10 +748,74 @@ impl Run<'_, '_> {
                 cables,
                 counts: to_counts(&motors, &change),
             });
-            before = cables;
         }
+        self.time = start_time + timed.last().map_or(0.0, |t| t.time);
         Ok(())
     }
+}
+/// `path` with samples added in the ramps of `trapezoid`, each timed; `feed`
+/// (along the path per second) for each cable's speed at the feed.
+fn timed_samples(arm: &Arm, path: &[Sample], trapezoid: &Trapezoid, feed: Option<f64>) -> Vec<Timed> {
+    let ramps = trapezoid.ramp_samples();
+    let close = 1e-9 * trapezoid.length.max(1e-12);
+    let mut out: Vec<Timed> = Vec::with_capacity(path.len() + ramps.len());
+    let push = |out: &mut Vec<Timed>, sample: Sample| {
+        let at_feed = match (out.last(), feed) {
+            (Some(b), Some(feed)) if sample.along > b.sample.along => {
+                (sample.cables - b.sample.cables).abs() * (feed / (sample.along - b.sample.along))
+            }
+            _ => CableLengths::zeros(),
+        };
+        out.push(Timed { sample, time: trapezoid.time_at(sample.along), at_feed });
+    };
+    push(&mut out, path[0]);
+    let mut r = 0;
+    for w in path.windows(2) {
+        let (p, q) = (&w[0], &w[1]);
+        while r < ramps.len() && ramps[r] < q.along - close {
+            let last = out[out.len() - 1].sample.along;
+            if ramps[r] > last + close {
+                // On the same shape-space line as its neighbours.
+                let g = (ramps[r] - p.along) / (q.along - p.along);
+                let shape = lerp(&p.shape, &q.shape, g);
+                let sample = Sample {
+                    along: ramps[r],
+                    shape,
+                    target: p.target + (q.target - p.target) * g,
+                    rotation: p.rotation.slerp(&q.rotation, g),
+                    cables: cable_lengths(arm, &shape),
+                    solved: false,
+                };
+                push(&mut out, sample);
+            }
+            r += 1;
+        }
+        push(&mut out, *q);
+    }
+    out
+}
+
+/// Each cable's acceleration at each sample: the change of its speed between
+/// the intervals either side, over the time between their middles (what the
+/// console's linear interpolation between points asks), at rest before the
+/// first sample and after the last.
+fn cable_accels(timed: &[Timed]) -> Vec<CableLengths> {
+    let speed = |i: usize| -> (CableLengths, f64) {
+        if i == 0 || i >= timed.len() {
+            return (CableLengths::zeros(), 0.0);
+        }
+        let dt = timed[i].time - timed[i - 1].time;
+        let v =
+            if dt > 0.0 { (timed[i].sample.cables - timed[i - 1].sample.cables) / dt } else { CableLengths::zeros() };
+        (v, dt)
+    };
+    (0..timed.len())
+        .map(|i| {
+            let ((v0, dt0), (v1, dt1)) = (speed(i), speed(i + 1));
+            let span = 0.5 * (dt0 + dt1);
+            if span > 0.0 { (v1 - v0) / span } else { CableLengths::zeros() }
+        })
+        .collect()
 }
 
 /// The smallest rotation taking unit `from` to unit `to`; half a turn about a
