@@ -406,6 +406,9 @@ impl Controller {
         feedback: mpsc::WeakUnboundedSender<Input>,
     ) -> Self {
         let now = Instant::now();
+        let mut link = link;
+        // A pack silent for as long as the link counts as lost may have restarted.
+        link.set_resync_after(settings.timeout);
         Controller {
             console,
             link,
