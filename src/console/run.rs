@@ -562,6 +562,10 @@ impl Controller {
 
     fn snapshot(&mut self) {
         self.last_publish = Instant::now();
+        // Copied for the screen here, not at every tick: the error counts are
+        // keyed by strings.
+        self.console.link.stats.clone_from(&self.link.stats);
+        self.console.link.since_last = self.link.since_last();
         if let Some(r) = &self.recorder {
             self.console.recording = Some(r.view());
         }
@@ -601,8 +605,6 @@ impl Controller {
         if lost {
             self.console.lost();
         }
-        self.console.link.stats.clone_from(&self.link.stats);
-        self.console.link.since_last = self.link.since_last();
         let setpoint = self.console.setpoint(dt);
         match self.link.send(Message::Setpoint(setpoint)).await {
             Ok(sequence) => {

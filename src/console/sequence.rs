@@ -52,7 +52,7 @@ pub struct Tracking {
     pub max: f64,
     pub last: f64,
     /// (arm, measured tip), newest last.
-    pub trail: Vec<(usize, Vec3)>,
+    pub trail: std::collections::VecDeque<(usize, Vec3)>,
 }
 
 impl Tracking {
@@ -205,8 +205,8 @@ impl SequenceRun {
         t.max = t.max.max(error);
         t.last = error;
         if t.trail.len() == TRAIL {
-            t.trail.remove(0);
+            t.trail.pop_front();
         }
-        t.trail.push((arm, tip));
+        t.trail.push_back((arm, tip));
     }
 }

@@ -419,7 +419,6 @@ impl Console {
 
     /// What the pack says, what the console wants, and why they differ, in one line.
     pub fn arming_line(&self) -> String {
-        let pack = self.pack.as_ref().map_or("no telemetry", |t| state_name(t.state));
         let wants = if self.armed {
             "armed"
         } else if self.arming.is_some() {
@@ -427,10 +426,26 @@ impl Console {
         } else {
             "disarmed"
         };
-        match self.blocked() {
-            Some(why) => format!("pack {pack}, console {wants}: {why}"),
-            None => format!("pack {pack}, console {wants}"),
+        if self.link_lost {
+            return format!("pack silent (link lost), console {wants}");
         }
+        let Some(t) = &self.pack else { return format!("no telemetry yet, console {wants}") };
+        let pack = state_name(t.state);
+        let why = match (t.state, wants) {
+            (PackState::Armed, "armed") | (PackState::Idle, "disarmed") => String::new(),
+            (_, "arming") => format!(": waiting for ARMED ({ARM_GRACE} s at most)"),
+            (PackState::Fault, _) => {
+                format!(": clear the fault ({}), then arm ({})", self.key(Action::ClearFault), self.key(Action::Arm))
+            }
+            (PackState::Stopping, _) => ": the pack is stopping; wait for IDLE".into(),
+            (PackState::Armed, _) => format!(
+                ": the pack holds; arm ({}) to move, or disarm ({})",
+                self.key(Action::Arm),
+                self.key(Action::Disarm)
+            ),
+            (PackState::Idle, _) => format!(": arm again ({})", self.key(Action::Arm)),
+        };
+        format!("pack {pack}, console {wants}{why}")
     }
 }
 

@@ -256,6 +256,7 @@ fn pack_state(console: &Console) -> (&'static str, &'static str) {
         None => ("NO TELEMETRY", "?"),
         Some(PackState::Fault) => ("FAULT", "!"),
         Some(PackState::Stopping) => ("STOPPING", "!"),
+        Some(_) if console.arming.is_some() => ("ARMING", "~"),
         Some(PackState::Armed) if console.armed => ("ARMED", "*"),
         Some(PackState::Armed) => ("ARMED (pack)", "*"),
         Some(PackState::Idle) => ("DISARMED", "-"),
@@ -619,7 +620,6 @@ fn link_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, b
     let link = &console.link;
     let stats = &link.stats;
     let ms = |s: Option<f64>| s.map_or("-".to_string(), |s| format!("{:.2} ms", s * 1e3));
-    let (pack, _) = pack_state(console);
     let state = if console.link_lost {
         Span::styled("LOST: no telemetry; the pack's watchdog stops it", theme.fault())
     } else if console.pack.is_some() {
@@ -646,7 +646,8 @@ fn link_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, b
         )),
         Line::styled(format!("errors   {errors} {}", detail.join(" ")), error_style),
         Line::raw(format!("last     {last}")),
-        Line::raw(format!("pack     {pack}, gripper {gripper}")),
+        Line::raw(format!("state    {}", console.arming_line())),
+        Line::raw(format!("gripper  {gripper}")),
         match &console.recording {
             None => Line::styled("record   off", theme.dim()),
             Some(r) => match &r.failed {

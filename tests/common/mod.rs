@@ -15,6 +15,8 @@ pub struct Rig {
     pub pack: Pack,
     /// Every setpoint sent, in order (cleared by the tests that read it).
     pub wire: Vec<Setpoint>,
+    /// Commands are lost on the way to the pack (setpoints still arrive).
+    pub drop_commands: bool,
     sequence: u32,
     t: f64,
 }
@@ -26,11 +28,14 @@ impl Rig {
 
     pub fn with(profile: Profile) -> Rig {
         let pack = Pack::new(PackConfig::from_profile(&profile));
-        Rig { console: Console::new(profile), pack, wire: Vec::new(), sequence: 0, t: 0.0 }
+        Rig { console: Console::new(profile), pack, wire: Vec::new(), drop_commands: false, sequence: 0, t: 0.0 }
     }
 
     /// A frame to the pack; its acknowledgement back to the console.
     pub fn send(&mut self, message: Message) {
+        if self.drop_commands && matches!(message, Message::Command { .. }) {
+            return;
+        }
         self.sequence += 1;
         if let Some(Frame { message: Message::Ack { command, reply, .. }, .. }) =
             self.pack.handle(Frame { sequence: self.sequence, message }, self.t)
@@ -78,6 +83,26 @@ impl Rig {
                 self.console.telemetry(*t);
             }
         }
+    }
+
+    /// `seconds` of a cut link: the console's setpoints never arrive and no
+    /// telemetry comes back, while both go on running.
+    pub fn silence(&mut self, seconds: f64) {
+        let end = self.t + seconds;
+        while self.t < end {
+            self.t += 0.001;
+            let _ = self.console.setpoint(0.001);
+            let _ = self.console.take_outgoing();
+            self.pack.step(self.t);
+        }
+    }
+
+    /// The pack restarts: a new simulation, its motors where its encoders
+    /// now count from (zero), idle.
+    pub fn restart_pack(&mut self) {
+        let profile = (*self.console.profile).clone();
+        self.pack = Pack::new(PackConfig::from_profile(&profile));
+        self.pack.step(self.t);
     }
 
     /// A rig whose pack has been armed and has run for 10 ms.
