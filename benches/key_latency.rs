@@ -28,7 +28,7 @@ const SAMPLES: usize = 400;
 const JOGS: usize = 3000;
 
 /// The pack's end: every setpoint's arrival time and positions go to `arrivals`.
-async fn pack(socket: UdpSocket, mut pack: Pack, arrivals: mpsc::UnboundedSender<(Instant, [i32; MOTORS])>) {
+async fn pack(socket: UdpSocket, mut pack: Pack, arrivals: mpsc::UnboundedSender<(Instant, [i32; MOTORS], u64)>) {
     let start = Instant::now();
     let mut datagram = [0u8; 2048];
     let mut out = Vec::new();
@@ -38,7 +38,7 @@ async fn pack(socket: UdpSocket, mut pack: Pack, arrivals: mpsc::UnboundedSender
         let Ok(frame) = decode(&datagram[..n]) else { continue };
         let now = start.elapsed().as_secs_f64();
         if let Message::Setpoint(s) = &frame.message {
-            let _ = arrivals.send((arrived, s.positions));
+            let _ = arrivals.send((arrived, s.positions, s.time_us));
         }
         let is_setpoint = matches!(frame.message, Message::Setpoint(_));
         let reply = pack.handle(frame, now);
@@ -71,7 +71,7 @@ fn main() {
         tokio::spawn(pack(socket, Pack::new(PackConfig::from_profile(&profile)), arrivals_tx));
         let settings = Settings { period: Duration::from_millis(1), timeout: Duration::from_millis(250), keymap };
         let handle =
-            start(Console::new(profile), settings, None, move || async move { Ok((Link::open(&address).await?, ())) })
+            start(Console::new(profile), settings, None, move || async move { Ok((Link::open_polled(&address).await?, ())) })
                 .expect("the controller starts");
         let press = |code, modifiers| {
             handle.send(Input::Key(KeyEvent::new(code, modifiers)));
@@ -85,14 +85,15 @@ fn main() {
             press(KeyCode::PageDown, KeyModifiers::NONE);
         }
         let mut latencies = Vec::with_capacity(SAMPLES);
+        let mut accepted = Vec::with_capacity(SAMPLES);
         let mut refused = 0;
         let mut phase: u64 = 0x9E37_79B9_7F4A_7C15;
         for i in 0..SAMPLES {
             // Settled: twenty setpoints in a row alike.
             let mut last = [i32::MIN; MOTORS];
             let mut same = 0;
-            while same < 20 {
-                let (_, positions) = arrivals.recv().await.expect("the pack runs");
+            while same < 20 || handle.latest().console.arms[0].moving.is_some() {
+                let (_, positions, _) = arrivals.recv().await.expect("the pack runs");
                 same = if positions == last { same + 1 } else { 0 };
                 last = positions;
             }
@@ -109,9 +110,18 @@ fn main() {
             let code = if i % 2 == 0 { KeyCode::Right } else { KeyCode::Left };
             let pressed = Instant::now();
             press(code, KeyModifiers::NONE);
+            // Solved, planned, checked and under way (the controller publishes
+            // a snapshot after every input, the job's outcome included).
+            while Instant::now() - pressed < Duration::from_millis(50) {
+                if handle.latest().console.arms[0].moving.is_some() {
+                    accepted.push((Instant::now() - pressed).as_secs_f64() * 1e3);
+                    break;
+                }
+                std::hint::spin_loop();
+            }
             // A refused jog changes nothing: give it 100 ms.
             let moved = loop {
-                let Ok(Some((at, positions))) = tokio::time::timeout(Duration::from_millis(100), arrivals.recv()).await
+                let Ok(Some((at, positions, _))) = tokio::time::timeout(Duration::from_millis(100), arrivals.recv()).await
                 else {
                     break None;
                 };
@@ -125,6 +135,15 @@ fn main() {
             }
         }
         latencies.sort_by(f64::total_cmp);
+        accepted.sort_by(f64::total_cmp);
+        println!(
+            "key to move under way (solved, planned, checked, taken by the stream), {} jogs: p50 {:.3} ms, \
+             p99 {:.3} ms, max {:.3} ms",
+            accepted.len(),
+            percentile(&accepted, 0.5),
+            percentile(&accepted, 0.99),
+            accepted.last().copied().unwrap_or(f64::NAN)
+        );
         println!(
             "key to setpoint on the wire (UDP loopback, 1 kHz stream), {} jogs ({refused} refused): \
              p50 {:.3} ms, p90 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
@@ -141,10 +160,28 @@ fn main() {
             press(KeyCode::Right, KeyModifiers::NONE);
         }
         tokio::time::sleep(Duration::from_secs(3)).await;
+        // The same clock with nothing to solve, for comparison.
         while arrivals.try_recv().is_ok() {}
+        tokio::time::sleep(Duration::from_secs(3)).await;
+        let mut quiet = Vec::new();
+        let mut previous: Option<u64> = None;
+        while let Ok((_, _, time_us)) = arrivals.try_recv() {
+            if let Some(p) = previous {
+                quiet.push((time_us.saturating_sub(p)) as f64 * 1e-3);
+            }
+            previous = Some(time_us);
+        }
+        quiet.sort_by(f64::total_cmp);
+        println!(
+            "stream tick (the controller's own clock) with nothing to solve, 3 s: interval p50 {:.3} ms, p99 {:.3} ms, \
+             max {:.3} ms",
+            percentile(&quiet, 0.5),
+            percentile(&quiet, 0.99),
+            quiet.last().copied().unwrap_or(f64::NAN)
+        );
         let keys = [KeyCode::Right, KeyCode::Left, KeyCode::Up, KeyCode::Down, KeyCode::PageUp, KeyCode::PageDown];
         let mut intervals = Vec::with_capacity(JOGS * 4);
-        let mut last_at: Option<Instant> = None;
+        let mut last_at: Option<u64> = None;
         let mut rng: u64 = 0x2545_F491_4F6C_DD1D;
         let started = Instant::now();
         for _ in 0..JOGS {
@@ -152,17 +189,17 @@ fn main() {
             rng ^= rng >> 7;
             rng ^= rng << 17;
             press(keys[(rng % keys.len() as u64) as usize], KeyModifiers::NONE);
-            // About one jog per setpoint: more than any operator, and the
-            // solver is kept busy all the while.
-            let until = Instant::now() + Duration::from_micros(1000);
-            while Instant::now() < until {
-                while let Ok((at, _)) = arrivals.try_recv() {
-                    if let Some(l) = last_at {
-                        intervals.push((at - l).as_secs_f64() * 1e3);
-                    }
-                    last_at = Some(at);
+            // About one jog a millisecond, more than any operator: the solver
+            // is kept busy all the while. Slept, not spun: this bench's own
+            // thread must not take a core from the stream.
+            tokio::time::sleep(Duration::from_millis(1)).await;
+            // The stream's own clock: each setpoint carries the time the
+            // controller's tick read, so the pack's scheduling is not counted.
+            while let Ok((_, _, time_us)) = arrivals.try_recv() {
+                if let Some(l) = last_at {
+                    intervals.push((time_us.saturating_sub(l)) as f64 * 1e-3);
                 }
-                tokio::task::yield_now().await;
+                last_at = Some(time_us);
             }
         }
         let elapsed = started.elapsed().as_secs_f64();
@@ -172,7 +209,7 @@ fn main() {
         deviation.sort_by(f64::total_cmp);
         intervals.sort_by(f64::total_cmp);
         println!(
-            "stream tick while {JOGS} 5 mm jogs were solved near the other arm ({:.1} s, {} setpoints, last solve \
+            "stream tick (the controller's own clock) while {JOGS} 5 mm jogs were solved near the other arm ({:.1} s, {} setpoints, last solve \
              {solves} iterations): interval p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; jitter |interval - 1 ms| \
              p99 {:.3} ms",
             elapsed,

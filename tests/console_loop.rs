@@ -129,3 +129,25 @@ async fn the_stop_key_in_the_prompt_stops_and_the_stop_is_recorded_at_once() {
     assert!(recording.records.iter().any(|(_, r)| matches!(r, Record::Log(l) if l.text == said)));
     let _ = std::fs::remove_file(file);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stop_that_cannot_be_sent_is_said_and_a_silent_stream_is_shown_stalled() {
+    let profile = Profile::builtin().expect("valid");
+    let (link, running) = in_process(Pack::new(PackConfig::from_profile(&profile)), Impairments::default());
+    let mut live = Live::start(link, 1000.0, None);
+    live.until("first telemetry", 2.0, |c| c.pack.is_some()).await;
+    // The pack's end of the link goes away: the stop cannot be sent, and the
+    // operator is told so rather than the failure being dropped.
+    drop(running);
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    live.char(' ');
+    let c = live.console();
+    assert!(c.log.iter().any(|(_, m)| m.starts_with("command not sent")), "{:?}", c.log);
+    // A snapshot older than the stall limit is shown as a stalled stream.
+    let snapshot = live.console();
+    assert!(tendon::console::run::stalled(&snapshot, snapshot.at).is_none());
+    let later = snapshot.at + tendon::console::run::STALLED + Duration::from_millis(100);
+    let banner = tendon::console::run::stalled(&snapshot, later).expect("stalled");
+    assert!(banner.starts_with("STREAM STALLED for 0.6 s"), "{banner}");
+    live.quit().await;
+}

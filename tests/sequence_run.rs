@@ -66,6 +66,12 @@ fn the_case_study_runs_to_the_end_in_order_with_its_actions_in_place() {
     });
     let run = rig.console.sequence.as_ref().expect("loaded");
     assert_eq!(run.state, RunState::Finished, "{:?}", rig.console.log);
+    // On the wire, every cable within its speed limit over one tick and over
+    // twenty (an arm that waited while the other moved used to jump most of its
+    // first interval when its turn came).
+    for window in [1, 20] {
+        assert_eq!(common::overspeed(&profile, &rig.wire, window), None, "over {window} ms");
+    }
     assert_eq!(stages, vec![0, 3, 4, 5, 7, 8, 10], "every motion stage, in order");
     // The gripper closed with the right arm at the plate's edge.
     let at = gripper_closed_at.expect("the gripper closed");

@@ -5,6 +5,7 @@
 
 pub mod action;
 pub mod keymap;
+pub mod metronome;
 pub mod replay;
 pub mod run;
 pub mod sequence;

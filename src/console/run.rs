@@ -21,7 +21,7 @@ use crate::record::{ActionRecord, LinkRecord, PlanRecord, Record, Recorder, RunR
 use crate::shape::ArmShape;
 use anyhow::Context;
 use crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
-use futures_util::{FutureExt, StreamExt};
+use futures_util::StreamExt;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -47,8 +47,10 @@ pub struct Options {
     pub profile_text: String,
 }
 
-/// Snapshots published per second (and one after every input).
+/// Snapshots published per second while anything moves or a key was pressed
+/// in the last second, and while all is still (and one after every input).
 pub const SNAPSHOT_RATE: f64 = 20.0;
+pub const SNAPSHOT_RATE_STILL: f64 = 5.0;
 /// The longest interval one setpoint may cover: after a stall the stream
 /// resumes at its rate limit, it does not catch up in one jump.
 const MAX_DT: f64 = 0.01;
@@ -158,13 +160,16 @@ where
     let feedback = inputs.downgrade();
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let thread = std::thread::Builder::new().name("tendon-stream".into()).spawn(move || {
-        let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
-            Ok(r) => r,
-            Err(e) => {
-                let _ = ready_tx.send(Err(anyhow::anyhow!("cannot start the stream's runtime: {e}")));
-                return;
-            }
-        };
+        // The blocking pool solves and plans: below the stream in priority, so
+        // that on a busy machine the stream's thread is the one that runs.
+        let runtime =
+            match tokio::runtime::Builder::new_current_thread().enable_all().on_thread_start(lower_priority).build() {
+                Ok(r) => r,
+                Err(e) => {
+                    let _ = ready_tx.send(Err(anyhow::anyhow!("cannot start the stream's runtime: {e}")));
+                    return;
+                }
+            };
         runtime.block_on(async move {
             let (link, keep) = match open().await {
                 Ok(x) => x,
@@ -183,6 +188,20 @@ where
         Ok(Ok(())) => Ok(Handle { inputs, snapshots, thread, sent: 0.into() }),
         Ok(Err(e)) => Err(e),
         Err(_) => Err(anyhow::anyhow!("the stream's thread ended before it started")),
+    }
+}
+
+/// Lower the calling thread's scheduling priority (nice +10). Best effort.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: plain system calls on the calling thread, no memory handed over.
+        let tid = unsafe { libc::gettid() };
+        let Ok(tid) = libc::id_t::try_from(tid) else { return };
+        // SAFETY: as above; a failure leaves the priority as it was.
+        unsafe {
+            libc::setpriority(libc::PRIO_PROCESS, tid, 10);
+        }
     }
 }
 
@@ -314,14 +333,10 @@ async fn interact(
                 if handle.thread.is_finished() {
                     anyhow::bail!("{}", stream_gone());
                 }
-                if snapshot.at.elapsed() > STALLED {
+                if let Some(banner) = stalled(&snapshot, Instant::now()) {
                     // Say so on the screen the operator is looking at.
                     let mut console = snapshot.console.clone();
-                    console.banner = Some(format!(
-                        "STREAM STALLED for {:.1} s: the pack's watchdog stops the motors; press the stop key, \
-                         then restart the console",
-                        snapshot.at.elapsed().as_secs_f64()
-                    ));
+                    console.banner = Some(banner);
                     terminal.draw(|frame| draw(frame, &console, keymap, theme)).context("cannot draw")?;
                 }
             }
@@ -332,6 +347,18 @@ async fn interact(
             }
         }
     }
+}
+
+/// What the screen says when the stream has published nothing for too long.
+pub fn stalled(snapshot: &Snapshot, now: Instant) -> Option<String> {
+    let age = now.saturating_duration_since(snapshot.at);
+    (age > STALLED).then(|| {
+        format!(
+            "STREAM STALLED for {:.1} s: the pack's watchdog stops the motors; press the stop key, then restart \
+             the console",
+            age.as_secs_f64()
+        )
+    })
 }
 
 fn stream_gone() -> &'static str {
@@ -391,6 +418,9 @@ pub struct Controller {
     opened: Instant,
     last_tick: Instant,
     last_publish: Instant,
+    last_input: Instant,
+    /// What the last snapshot showed of the messages, arming and the link.
+    published: (u64, bool, bool),
     stats_at: Instant,
     was_lost: bool,
     failures: u64,
@@ -421,6 +451,8 @@ impl Controller {
             opened: now,
             last_tick: now,
             last_publish: now,
+            last_input: now,
+            published: (0, false, false),
             stats_at: now,
             was_lost: false,
             failures: 0,
@@ -430,8 +462,8 @@ impl Controller {
     /// Until the inputs close (or the operator quits): inputs as they come,
     /// the stream at its period.
     async fn run(mut self, mut inputs: mpsc::UnboundedReceiver<Input>) {
-        let mut tick = tokio::time::interval(self.settings.period);
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut tick = super::metronome::Metronome::new(self.settings.period);
+        tracing::debug!(precise = tick.precise(), "stream clock");
         loop {
             tokio::select! {
                 biased;
@@ -440,6 +472,9 @@ impl Controller {
                         // A test waits for the inputs it sent, not for those
                         // the blocking pool sends back.
                         let external = !matches!(input, Input::Solved(_) | Input::Loaded { .. });
+                        if external {
+                            self.last_input = Instant::now();
+                        }
                         self.input(input).await;
                         self.inputs += u64::from(external);
                         self.snapshot();
@@ -562,6 +597,7 @@ impl Controller {
 
     fn snapshot(&mut self) {
         self.last_publish = Instant::now();
+        self.published = (self.console.said, self.console.armed, self.console.link_lost);
         // Copied for the screen here, not at every tick: the error counts are
         // keyed by strings.
         self.console.link.stats.clone_from(&self.link.stats);
@@ -581,7 +617,7 @@ impl Controller {
         let dt = (now - self.last_tick).as_secs_f64().min(MAX_DT);
         self.last_tick = now;
         // Telemetry is taken here, not woken for: every frame that has come.
-        while let Some(frame) = self.link.next_frame().now_or_never() {
+        while let Some(frame) = self.link.try_frame() {
             match frame {
                 Ok(frame) => match frame.message {
                     Message::Telemetry(t) => {
@@ -636,7 +672,11 @@ impl Controller {
             }
         }
         self.was_lost = lost;
-        if self.last_publish.elapsed().as_secs_f64() >= 1.0 / SNAPSHOT_RATE {
+        let lively = self.console.busy() || self.last_input.elapsed() < Duration::from_secs(1);
+        let rate = if lively { SNAPSHOT_RATE } else { SNAPSHOT_RATE_STILL };
+        // Something said, armed or disarmed, lost or back: shown at once.
+        let news = (self.console.said, self.console.armed, self.console.link_lost) != self.published;
+        if news || self.last_publish.elapsed().as_secs_f64() >= 1.0 / rate {
             self.record_run();
             self.snapshot();
         }

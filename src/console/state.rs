@@ -40,8 +40,10 @@ pub const ARM_GRACE: f64 = 0.5;
 pub const RESEND: f64 = 0.05;
 /// ... until this long has passed, which is a fault of the link, s.
 pub const COMMAND_TIMEOUT: f64 = 0.5;
-/// The measured shapes are fitted to the cables this often, s.
+/// The measured shapes are fitted to the cables this often while anything
+/// moves, and this often while all is still, s.
 const FIT_PERIOD: f64 = 0.02;
+const FIT_PERIOD_STILL: f64 = 0.1;
 /// Jogs waiting for the one being solved; more are refused.
 const INTENTS: usize = 16;
 /// Home goes at this share of the speed limits.
@@ -386,6 +388,14 @@ impl Console {
         }
         self.log.push_back((self.now, message));
         self.said += 1;
+    }
+
+    /// Whether anything is commanded to move: a move, a job, a gripper, a run.
+    pub fn busy(&self) -> bool {
+        self.in_flight.is_some()
+            || self.gripper_move.is_some()
+            || self.arms.iter().any(ArmState::in_motion)
+            || self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running)
     }
 
     /// Whether the robot may move now: armed, and the pack says so too.
@@ -1068,7 +1078,8 @@ impl Console {
                 *p = f64::from(m.position);
             }
         }
-        if self.now - self.last_fit >= FIT_PERIOD {
+        let period = if self.busy() { FIT_PERIOD } else { FIT_PERIOD_STILL };
+        if self.now - self.last_fit >= period {
             self.refresh_measured();
         }
     }

@@ -91,7 +91,15 @@ impl Channel {
 #[derive(Debug)]
 enum Wire {
     Udp(UdpSocket),
-    Serial { stream: SerialStream, decoder: SerialDecoder, ready: VecDeque<Result<Frame, super::protocol::FrameError>> },
+    /// A UDP socket outside the runtime's reactor, read only when asked
+    /// (`try_frame`): the console's stream takes its telemetry at its tick,
+    /// and a socket the reactor watched would wake it for every datagram.
+    PolledUdp(std::net::UdpSocket),
+    Serial {
+        stream: SerialStream,
+        decoder: SerialDecoder,
+        ready: VecDeque<Result<Frame, super::protocol::FrameError>>,
+    },
     Channel(Channel),
 }
 
@@ -157,6 +165,22 @@ impl Link {
         }
     }
 
+    /// `open`, but a UDP link is read only by `try_frame` (or by polling, once a
+    /// millisecond, in `next_frame`).
+    pub async fn open_polled(address: &Address) -> Result<Link, LinkError> {
+        let Address::Udp(host) = address else { return Link::open(address).await };
+        let fail = |reason: String| LinkError::Open { address: address.to_string(), reason };
+        let socket = std::net::UdpSocket::bind("0.0.0.0:0").map_err(|e| fail(e.to_string()))?;
+        let peer = tokio::net::lookup_host(host.as_str())
+            .await
+            .map_err(|e| fail(e.to_string()))?
+            .next()
+            .ok_or_else(|| fail("the host has no address".into()))?;
+        socket.connect(peer).map_err(|e| fail(e.to_string()))?;
+        socket.set_nonblocking(true).map_err(|e| fail(e.to_string()))?;
+        Ok(Link::new(Wire::PolledUdp(socket)))
+    }
+
     pub fn udp(socket: UdpSocket) -> Link {
         Link::new(Wire::Udp(socket))
     }
@@ -178,6 +202,10 @@ impl Link {
             Wire::Udp(socket) => {
                 encode(&frame, &mut self.buffer);
                 socket.send(&self.buffer).await?;
+            }
+            Wire::PolledUdp(socket) => {
+                encode(&frame, &mut self.buffer);
+                socket.send(&self.buffer)?;
             }
             Wire::Serial { stream, .. } => {
                 encode_serial(&frame, &mut self.buffer);
@@ -216,36 +244,84 @@ impl Link {
     /// times a second). Cancel-safe: a frame is taken only once it is returned.
     pub async fn next_frame(&mut self) -> Result<Frame, LinkError> {
         loop {
-            match self.next_decoded().await? {
-                Err(error) => self.stats.count_error(error),
-                // The console's own kinds of message are not for it: dropped before
-                // they can move the sequence on.
-                Ok(Frame {
-                    message: Message::Setpoint(_) | Message::Command { .. } | Message::Heartbeat { .. },
-                    ..
-                }) => self.stats.count_error(super::protocol::FrameError::UnknownType),
-                Ok(frame) => {
-                    let now = Instant::now();
-                    self.resync_if_silent(frame.sequence, now);
-                    if !self.from_pack.take(frame.sequence, &mut self.stats) {
-                        continue;
-                    }
-                    self.last_received = Some(now);
-                    // Timed only when the pack reports a newer setpoint applied: a
-                    // disarmed pack keeps reporting the last one, whose age is not a
-                    // round trip.
-                    if let Message::Telemetry(t) = &frame.message
-                        && t.last_setpoint != self.last_applied
-                    {
-                        self.last_applied = t.last_setpoint;
-                        if let Some(sent) = self.sent_at(t.last_setpoint) {
-                            self.stats.record_round_trip((now - sent).as_secs_f64());
-                        }
-                    }
-                    return Ok(frame);
-                }
+            let decoded = self.next_decoded().await?;
+            if let Some(frame) = self.take(decoded) {
+                return Ok(frame);
             }
         }
+    }
+
+    /// The next valid, newer frame that has already arrived, if any; never
+    /// waits and registers nothing with the runtime.
+    pub fn try_frame(&mut self) -> Option<Result<Frame, LinkError>> {
+        loop {
+            let decoded = match &mut self.wire {
+                Wire::PolledUdp(socket) => {
+                    let mut datagram = [0u8; 2048];
+                    match socket.recv(&mut datagram) {
+                        Ok(n) => decode(&datagram[..n]),
+                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return None,
+                        Err(e) => return Some(Err(e.into())),
+                    }
+                }
+                Wire::Udp(socket) => {
+                    let mut datagram = [0u8; 2048];
+                    match socket.try_recv(&mut datagram) {
+                        Ok(n) => decode(&datagram[..n]),
+                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return None,
+                        Err(e) => return Some(Err(e.into())),
+                    }
+                }
+                Wire::Channel(c) => match c.rx.try_recv() {
+                    Ok(bytes) => decode(&bytes),
+                    Err(mpsc::error::TryRecvError::Empty) => return None,
+                    Err(mpsc::error::TryRecvError::Disconnected) => return Some(Err(LinkError::Closed)),
+                },
+                Wire::Serial { .. } => {
+                    use futures_util::FutureExt;
+                    match self.next_decoded().now_or_never()? {
+                        Ok(decoded) => decoded,
+                        Err(e) => return Some(Err(e)),
+                    }
+                }
+            };
+            if let Some(frame) = self.take(decoded) {
+                return Some(Ok(frame));
+            }
+        }
+    }
+
+    /// A decoded frame, if it is valid, newer and the pack's: counted either way.
+    fn take(&mut self, decoded: Result<Frame, super::protocol::FrameError>) -> Option<Frame> {
+        match decoded {
+            Err(error) => self.stats.count_error(error),
+            // The console's own kinds of message are not for it: dropped before
+            // they can move the sequence on.
+            Ok(Frame {
+                message: Message::Setpoint(_) | Message::Command { .. } | Message::Heartbeat { .. }, ..
+            }) => self.stats.count_error(super::protocol::FrameError::UnknownType),
+            Ok(frame) => {
+                let now = Instant::now();
+                self.resync_if_silent(frame.sequence, now);
+                if !self.from_pack.take(frame.sequence, &mut self.stats) {
+                    return None;
+                }
+                self.last_received = Some(now);
+                // Timed only when the pack reports a newer setpoint applied: a
+                // disarmed pack keeps reporting the last one, whose age is not a
+                // round trip.
+                if let Message::Telemetry(t) = &frame.message
+                    && t.last_setpoint != self.last_applied
+                {
+                    self.last_applied = t.last_setpoint;
+                    if let Some(sent) = self.sent_at(t.last_setpoint) {
+                        self.stats.record_round_trip((now - sent).as_secs_f64());
+                    }
+                }
+                return Some(frame);
+            }
+        }
+        None
     }
 
     /// A frame that the filter would refuse after a silence longer than the
@@ -267,6 +343,16 @@ impl Link {
                 let n = socket.recv(&mut datagram).await?;
                 Ok(decode(&datagram[..n]))
             }
+            Wire::PolledUdp(socket) => loop {
+                let mut datagram = [0u8; 2048];
+                match socket.recv(&mut datagram) {
+                    Ok(n) => return Ok(decode(&datagram[..n])),
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                        tokio::time::sleep(Duration::from_millis(1)).await;
+                    }
+                    Err(e) => return Err(e.into()),
+                }
+            },
             Wire::Channel(c) => {
                 let bytes = c.rx.recv().await.ok_or(LinkError::Closed)?;
                 Ok(decode(&bytes))

@@ -270,6 +270,6 @@ pub async fn connect(
                 in_process(Pack::new(super::PackConfig::from_profile(profile)), Impairments::default());
             Ok((link, Some(running)))
         }
-        other => Ok((crate::link::transport::Link::open(other).await?, None)),
+        other => Ok((crate::link::transport::Link::open_polled(other).await?, None)),
     }
 }
