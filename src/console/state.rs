@@ -1013,23 +1013,19 @@ impl Console {
         let acts = run.advance(scaled);
         let place = run.place(&self.profile, run.clock);
         let finished = run.state == RunState::Finished;
-        let mut reached: Vec<(usize, ArmShape)> = Vec::new();
+        // A handle on the plan (no copy), so that the arms can be set while
+        // its points are read; no list is built at every tick.
+        let plan = run.plan.clone();
         if let Some(place) = place {
             // Points passed within this tick end where the plan ends them (an arm
             // whose stage ended mid-tick reaches its last point exactly).
-            for p in run.plan.points.get(before..place.point).unwrap_or(&[]) {
-                reached.push((p.arm, p.shape));
+            for p in plan.points.get(before..place.point).unwrap_or(&[]) {
+                self.put(p.arm, p.shape);
             }
-            match if finished { run.plan.points.last() } else { None } {
-                Some(p) => reached.push((p.arm, p.shape)),
-                None => reached.push((place.arm, place.shape)),
+            match if finished { plan.points.last() } else { None } {
+                Some(p) => self.put(p.arm, p.shape),
+                None => self.put(place.arm, place.shape),
             }
-        }
-        for (arm, shape) in reached {
-            let target = Target::from_pose(&tool_pose(&self.profile.arms[arm], &shape));
-            self.arms[arm].accept(shape, target);
-            let counts = self.arm_counts(arm, &shape);
-            self.set_arm_position(arm, &counts);
         }
         for act in acts {
             match act {
@@ -1047,6 +1043,14 @@ impl Console {
         if finished {
             self.say("sequence finished");
         }
+    }
+
+    /// Arm `arm` at `shape` now: its goal, and its motors' positions.
+    fn put(&mut self, arm: usize, shape: ArmShape) {
+        let target = Target::from_pose(&tool_pose(&self.profile.arms[arm], &shape));
+        self.arms[arm].accept(shape, target);
+        let counts = self.arm_counts(arm, &shape);
+        self.set_arm_position(arm, &counts);
     }
 
     /// New telemetry from the pack. The console is armed only while the pack
