@@ -4,7 +4,7 @@
 //! timed counts themselves, every cable within its speed and acceleration.
 
 use super::Move;
-use crate::cables::{cable_lengths, straight_lengths};
+use crate::cables::{CableLengths, cable_lengths, straight_lengths};
 use crate::kinematics::{Sphere, body};
 use crate::math::deg;
 use crate::profile::{Arm, Motor};
@@ -51,6 +51,24 @@ pub fn check_shape(
     other: Option<&Swept>,
     margin: f64,
 ) -> Result<(), String> {
+    bending(arm, shape)?;
+    travel(motors, &(cable_lengths(arm, shape) - straight_lengths(arm)))?;
+    if let Some(other) = other {
+        let mine = body(arm, shape);
+        let least = other.bodies.iter().map(|b| gap(&mine, b)).fold(f64::INFINITY, f64::min);
+        let inside = least - margin - other.slack;
+        if inside < -1e-6 {
+            return Err(format!(
+                "on the way the arm would come {:.1} mm inside the clearance margin to the {} arm",
+                -inside, other.name
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Every section within its bending limit.
+pub fn bending(arm: &Arm, shape: &ArmShape) -> Result<(), String> {
     for (i, (section, name)) in arm.sections.iter().zip(SECTION_NAMES).enumerate() {
         let limit = section.theta_max;
         if shape.theta(i) > limit * (1.0 + 1e-9) {
@@ -61,7 +79,11 @@ pub fn check_shape(
             ));
         }
     }
-    let change = cable_lengths(arm, shape) - straight_lengths(arm);
+    Ok(())
+}
+
+/// Every cable's change from straight (mm) within its motor's travel.
+pub fn travel(motors: &[&Motor; CABLES], change: &CableLengths) -> Result<(), String> {
     for c in 0..CABLES {
         if !motors[c].within_travel(change[c]) {
             return Err(format!(
@@ -74,24 +96,14 @@ pub fn check_shape(
             ));
         }
     }
-    if let Some(other) = other {
-        let mine = body(arm, shape);
-        let gap = other
-            .bodies
-            .iter()
-            .flat_map(|b| b.iter())
-            .flat_map(|o| mine.iter().map(move |s| (s.centre - o.centre).norm() - s.radius - o.radius))
-            .fold(f64::INFINITY, f64::min)
-            - margin
-            - other.slack;
-        if gap < -1e-6 {
-            return Err(format!(
-                "on the way the arm would come {:.1} mm inside the clearance margin to the {} arm",
-                -gap, other.name
-            ));
-        }
-    }
     Ok(())
+}
+
+/// The least distance between two bodies' spheres beyond their radii, mm.
+pub fn gap(a: &[Sphere], b: &[Sphere]) -> f64 {
+    a.iter()
+        .flat_map(|s| b.iter().map(move |o| (s.centre - o.centre).norm() - s.radius - o.radius))
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// Check every sample of `mv`: its shapes, then its timed counts against each

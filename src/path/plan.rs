@@ -27,6 +27,7 @@ use crate::cables::{CableLengths, cable_lengths, straight_lengths};
 use crate::ik::{Mode, Obstacle, Request, Settings, Target, solve};
 use crate::kinematics::{body, tool_pose};
 use crate::math::{Rotation, Vec3, deg};
+use crate::motion::check;
 use crate::motors::{arm_motors, to_counts};
 use crate::profile::{Arm, Profile, Tool};
 use crate::shape::{ArmShape, CABLES};
@@ -657,13 +658,12 @@ impl Run<'_, '_> {
             let fail = |s: &Self, why: String| s.fail(index, line, waypoint, why);
             let change = cables - straight;
             let dt = sample.time - before.time;
+            // The same checks as every move of the console's (crate::motion::check).
+            if let Err(why) = check::bending(arm, &shape).and_then(|()| check::travel(&motors, &change)) {
+                return Err(fail(self, why));
+            }
             for c in 0..CABLES {
                 let m = motors[c];
-                if !m.within_travel(change[c]) {
-                    let why =
-                        format!("cable {} (motor {}) would pass its travel limit ({:+.1} mm)", c + 1, m.id, change[c]);
-                    return Err(fail(self, why));
-                }
                 let speed = if dt > 0.0 { (cables[c] - before.sample.cables[c]).abs() / dt } else { 0.0 };
                 if speed > self.plan.max_cable_speed.mm_s {
                     self.plan.max_cable_speed = CableSpeed { mm_s: speed, arm: arm_index, cable: c };
@@ -702,13 +702,7 @@ impl Run<'_, '_> {
                 }
             }
             if let Some((name, other)) = &other {
-                let margin = profile.clearance_margin;
-                let gap = body(arm, &shape)
-                    .iter()
-                    .flat_map(|s| {
-                        other.iter().map(move |o| (s.centre - o.centre).norm() - s.radius - o.radius - margin)
-                    })
-                    .fold(f64::INFINITY, f64::min);
+                let gap = check::gap(&body(arm, &shape), other) - profile.clearance_margin;
                 self.plan.min_clearance = self.plan.min_clearance.min(gap);
                 if gap < -1e-6 {
                     let why = format!("the arm comes {:.1} mm inside the clearance margin to the {name} arm", -gap);
