@@ -525,3 +525,10 @@ fn a_path_bending_too_sharply_for_its_feed_fails_on_acceleration_and_says_what_f
     let (found, limit) = hardest_acceleration(&profile, &slower, 0);
     assert!(found <= limit * (1.0 + 1e-6), "{found} mm/s^2 (limit {limit})");
 }
+
+#[test]
+fn a_device_or_a_pipe_is_refused_as_a_sequence_not_read_forever() {
+    let options = tendon::path::ListOptions::default();
+    let why = tendon::path::Sequence::load(std::path::Path::new("/dev/zero"), &options).expect_err("refused");
+    assert!(why.to_string().contains("not a regular file"), "{why}");
+}

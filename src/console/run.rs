@@ -54,6 +54,8 @@ pub const SNAPSHOT_RATE_STILL: f64 = 5.0;
 /// The longest interval one setpoint may cover: after a stall the stream
 /// resumes at its rate limit, it does not catch up in one jump.
 const MAX_DT: f64 = 0.01;
+/// Frames taken from the link at most per tick.
+const FRAMES_PER_TICK: usize = 32;
 /// A snapshot older than this means the stream has stalled.
 pub const STALLED: Duration = Duration::from_millis(500);
 
@@ -508,9 +510,6 @@ impl Controller {
             }
             Input::Solved(outcome) => self.console.solved(outcome),
             Input::Loaded { path, result, start } => {
-                if let (Some(r), Ok((sequence, plan))) = (&self.recorder, &result) {
-                    r.record(plan_record(&path, sequence, plan));
-                }
                 self.console.loaded(path.display().to_string(), result, start);
                 Vec::new()
             }
@@ -569,9 +568,14 @@ impl Controller {
                     let profile = self.console.profile.clone();
                     let start = self.console.start_shapes();
                     let Some(feedback) = self.feedback.upgrade() else { continue };
+                    let recorder = self.recorder.clone();
                     tokio::task::spawn_blocking(move || {
                         let result = load(&path, &profile, &start);
                         tracing::info!(path = %path.display(), ok = result.is_ok(), "sequence loaded");
+                        // Built here, not on the stream's thread: a long plan's points.
+                        if let (Some(r), Ok((sequence, plan))) = (&recorder, &result) {
+                            r.record(plan_record(&path, sequence, plan));
+                        }
                         let _ = feedback.send(Input::Loaded { path, result, start });
                     });
                 }
@@ -617,7 +621,14 @@ impl Controller {
         let dt = (now - self.last_tick).as_secs_f64().min(MAX_DT);
         self.last_tick = now;
         // Telemetry is taken here, not woken for: every frame that has come.
-        while let Some(frame) = self.link.try_frame() {
+        // At most a few frames' worth a tick: a peer flooding the link cannot
+        // hold the stream (the rest wait for the next tick, or are dropped by
+        // the socket's buffer and counted as lost).
+        let mut taken = 0;
+        while taken < FRAMES_PER_TICK
+            && let Some(frame) = self.link.try_frame()
+        {
+            taken += 1;
             match frame {
                 Ok(frame) => match frame.message {
                     Message::Telemetry(t) => {

@@ -79,6 +79,10 @@ pub struct SequenceRun {
     pub stop_at: Option<f64>,
     /// Index into `OVERRIDES`.
     pub speed: usize,
+    /// The clock's rate now, plan seconds per second (it ramps to the override).
+    pub rate: f64,
+    /// Asked to pause: the clock slows to rest, then the run is paused.
+    pub pausing: bool,
     /// Events already done.
     pub next_event: usize,
     pub tracking: Tracking,
@@ -114,6 +118,8 @@ impl SequenceRun {
             direction: 1.0,
             stop_at: None,
             speed: OVERRIDES.len() - 1,
+            rate: 0.0,
+            pausing: false,
             next_event: 0,
             tracking: Tracking::default(),
         }
@@ -148,17 +154,44 @@ impl SequenceRun {
         Some(Place { arm: p.arm, stage: p.stage, point: i, shape, target: Target::from_pose(&tool_pose(arm, &shape)) })
     }
 
+    /// Where the plan has arm `arm` at `time`: on its way if it is the arm the
+    /// plan moves then, else where its last point left it (or where it started).
+    pub fn shape_of(&self, profile: &Profile, arm: usize, time: f64) -> Option<ArmShape> {
+        if let Some(place) = self.place(profile, time)
+            && place.arm == arm
+        {
+            return Some(place.shape);
+        }
+        let points = &self.plan.points;
+        let passed = points.partition_point(|p| p.time <= time);
+        points[..passed].iter().rev().find(|p| p.arm == arm).map(|p| p.shape).or_else(|| self.start.get(arm).copied())
+    }
+
     /// Times of the solved points (waypoints of the file and those added), ascending.
     pub fn solved_times(&self) -> impl Iterator<Item = f64> + '_ {
         self.plan.points.iter().filter(|p| p.solved).map(|p| p.time)
     }
 
-    /// Move the clock by `dt` (already scaled by the override) in the run's
-    /// direction, stopping at `stop_at` and the ends. Returns the actions whose
-    /// time was passed going forwards.
-    pub fn advance(&mut self, dt: f64) -> Vec<Act> {
+    /// Move the clock on by `dt` of the stream in the run's direction, at the
+    /// run's rate: the speed override, reached and left at no more than
+    /// `clock_accel` (plan seconds per second, per second) so that a pause, a
+    /// step's stop or a change of override never changes a cable's speed in
+    /// one tick; a step brakes to arrive at rest exactly on its point. Returns
+    /// the actions whose time was passed going forwards.
+    pub fn advance(&mut self, dt: f64, clock_accel: f64) -> Vec<Act> {
         let end = self.plan.total_time;
-        let mut next = self.clock + self.direction * dt;
+        // Where the clock must come to rest, if it must.
+        let rest = match self.stop_at {
+            Some(stop) => Some((stop - self.clock).abs()),
+            None if self.direction < 0.0 => Some(self.clock),
+            None => None,
+        };
+        let cruise = if self.pausing { 0.0 } else { f64::from(self.override_percent()) / 100.0 };
+        let brake = rest.map_or(f64::INFINITY, |r| (2.0 * clock_accel * r).sqrt());
+        let wanted = cruise.min(brake);
+        let most = clock_accel * dt;
+        self.rate = (self.rate + (wanted - self.rate).clamp(-most, most)).max(0.0);
+        let mut next = self.clock + self.direction * self.rate * dt;
         let mut arrived = false;
         if let Some(stop) = self.stop_at
             && (self.direction > 0.0 && next >= stop || self.direction < 0.0 && next <= stop)
@@ -182,12 +215,21 @@ impl SequenceRun {
         if next >= end && self.direction > 0.0 {
             self.state = RunState::Finished;
             self.stop_at = None;
-        } else if arrived || (next <= 0.0 && self.direction < 0.0) {
+        } else if arrived || (next <= 0.0 && self.direction < 0.0) || (self.pausing && self.rate <= 0.0) {
             self.state = RunState::Paused { halted: None };
             self.stop_at = None;
             self.direction = 1.0;
+            self.pausing = false;
+            self.rate = 0.0;
         }
         acts
+    }
+
+    /// Start (or resume) from rest.
+    pub fn start(&mut self) {
+        self.state = RunState::Running;
+        self.pausing = false;
+        self.rate = 0.0;
     }
 
     /// Note where the moving arm's measured tip is against the plan now.

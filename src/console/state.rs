@@ -180,7 +180,16 @@ pub enum PromptKey {
 /// Something asked for that waits for the job before it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Intent {
-    Act(Action),
+    /// A jog of `arm`, with the step and frame it was typed with.
+    Jog {
+        arm: usize,
+        action: Action,
+        step: usize,
+        frame: JogFrame,
+    },
+    Home {
+        arm: usize,
+    },
     /// Take arm `arm` to `shape` (the return to a plan).
     Transit {
         arm: usize,
@@ -255,14 +264,20 @@ pub struct Console {
     cable_motors: Vec<[Motor; CABLES]>,
     straight: Vec<CableLengths>,
     /// The job being worked out, and what waits for it.
-    in_flight: Option<u64>,
+    in_flight: Option<(u64, Intent)>,
     jobs: u64,
     intents: VecDeque<Intent>,
-    awaiting: Option<Awaiting>,
+    /// Commands sent and not yet acknowledged, each sent again until it is.
+    awaiting: Vec<Awaiting>,
+    /// The enable has been acknowledged: telemetry after it may complete arming.
+    enable_acked: bool,
     /// Commands due to be sent again (the stream sends them after the setpoint).
     outgoing: Vec<Message>,
     gripper_move: Option<GripperMove>,
     last_fit: f64,
+    /// How fast a run's clock may change its rate, plan seconds per second
+    /// per second: half of what the most demanding cable allows at its top speed.
+    clock_accel: f64,
     /// Whether the last setpoint enabled motion.
     was_moving: bool,
 }
@@ -313,6 +328,12 @@ impl Console {
             .unwrap_or_default();
         let straight = profile.arms.iter().map(straight_lengths).collect();
         let spindle_rpm = profile.spindle.as_ref().map_or(0.0, |s| SPINDLE_RPM.min(s.max_rpm));
+        // A cable at v in the plan changes speed by v x (change of rate): within
+        // half its acceleration at its speed limit (the plan's own
+        // acceleration has the other half).
+        let clock_accel = 0.5
+            * MARGIN
+            * profile.motors.iter().map(|m| m.accel_limit / m.speed_limit).fold(f64::INFINITY, f64::min).min(1e3);
         let mut console = Console {
             profile,
             arms,
@@ -348,10 +369,12 @@ impl Console {
             in_flight: None,
             jobs: 0,
             intents: VecDeque::new(),
-            awaiting: None,
+            awaiting: Vec::new(),
+            enable_acked: false,
             outgoing: Vec::new(),
             gripper_move: None,
             last_fit: f64::NEG_INFINITY,
+            clock_accel,
             was_moving: false,
         };
         if let Ok(keymap) = Keymap::builtin() {
@@ -462,7 +485,11 @@ impl Console {
 impl Console {
     /// Send a command and wait for its acknowledgement (sent again until then).
     fn command(&mut self, command: Command, argument: u16) -> Effect {
-        self.awaiting = Some(Awaiting { command, argument, first: self.now, last: self.now });
+        self.awaiting.retain(|a| a.command != command);
+        self.awaiting.push(Awaiting { command, argument, first: self.now, last: self.now });
+        if command == Command::Enable {
+            self.enable_acked = false;
+        }
         Effect::Send(Message::command(command, argument))
     }
 
@@ -484,7 +511,7 @@ impl Console {
             Action::Help => self.help = !self.help,
             Action::NextPanel => self.panel = self.panel.next(),
             Action::LoadPath => {
-                if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running) {
+                if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running && !r.pausing) {
                     self.say("refused: a sequence is running; pause or abort it first");
                 } else {
                     self.prompt = Some(String::new());
@@ -507,7 +534,9 @@ impl Console {
                     for (arm, state) in self.profile.arms.iter().zip(&mut self.arms) {
                         state.target = Target::from_pose(&tool_pose(arm, &state.shape));
                     }
-                    self.say("sequence aborted: the arms hold where they are, under manual jog");
+                    let spindle = if self.spindle_on { "; the spindle is off" } else { "" };
+                    self.spindle_on = false;
+                    self.say(format!("sequence aborted: the arms hold where they are, under manual jog{spindle}"));
                 }
             }
             Action::SelectLeft | Action::SelectRight => {
@@ -573,7 +602,12 @@ impl Console {
                     }
                     Action::SpindleFaster => self.spindle_rpm = (self.spindle_rpm + 500.0).min(self.spindle_max()),
                     Action::SpindleSlower => self.spindle_rpm = (self.spindle_rpm - 500.0).max(0.0),
-                    motion => return self.intend(Intent::Act(motion)),
+                    Action::Home => return self.intend(Intent::Home { arm: self.selected }),
+                    jog => {
+                        let intent =
+                            Intent::Jog { arm: self.selected, action: jog, step: self.step, frame: self.frame };
+                        return self.intend(intent);
+                    }
                 }
             }
         }
@@ -648,6 +682,8 @@ impl Console {
     fn disarm(&mut self) {
         self.armed = false;
         self.arming = None;
+        // Off, and it stays off until asked again: re-arming starts nothing.
+        self.spindle_on = false;
         self.settle();
     }
 
@@ -700,18 +736,18 @@ impl Console {
             return Vec::new();
         }
         let job = match intent {
-            Intent::Act(Action::Home) => {
-                let arm = &self.profile.arms[self.selected];
-                let goal = Goal::Shape { shape: arm.home, target: Target::from_pose(&tool_pose(arm, &arm.home)) };
-                self.say(format!("{} arm returning home at half speed", arm.name));
-                self.job(self.selected, goal, HOME_SPEED)
+            Intent::Home { arm } => {
+                let a = &self.profile.arms[arm];
+                let goal = Goal::Shape { shape: a.home, target: Target::from_pose(&tool_pose(a, &a.home)) };
+                self.say(format!("{} arm returning home at half speed", a.name));
+                self.job(arm, goal, HOME_SPEED)
             }
-            Intent::Act(action) => match self.jog_target(action) {
+            Intent::Jog { arm, action, step, frame } => match self.jog_target(arm, action, step, frame) {
                 Some(target) => {
-                    let state = &self.arms[self.selected];
-                    let obstacle = self.other(self.selected).map(|i| self.arms[i].shape);
+                    let state = &self.arms[arm];
+                    let obstacle = self.other(arm).map(|i| self.arms[i].shape);
                     let goal = Goal::Solve { start: state.shape, target, mode: state.mode, obstacle };
-                    self.job(self.selected, goal, 1.0)
+                    self.job(arm, goal, 1.0)
                 }
                 None => return Vec::new(),
             },
@@ -720,7 +756,7 @@ impl Console {
                 self.job(arm, Goal::Shape { shape, target }, 1.0)
             }
         };
-        self.in_flight = Some(job.id);
+        self.in_flight = Some((job.id, intent));
         vec![Effect::Solve(Box::new(job))]
     }
 
@@ -757,7 +793,8 @@ impl Console {
     /// A job's outcome: its move is taken if the job is still the one waited
     /// for; then the next waiting intent goes.
     pub fn solved(&mut self, outcome: Outcome) -> Vec<Effect> {
-        if self.in_flight != Some(outcome.id) {
+        let Some((id, intent)) = self.in_flight else { return Vec::new() };
+        if id != outcome.id {
             // Stopped, disarmed or faulted meanwhile: nothing of it moves.
             return Vec::new();
         }
@@ -777,6 +814,11 @@ impl Console {
             Err(why) => {
                 let what = if outcome.solved.is_some() { "step" } else { "move" };
                 self.say(format!("{what} refused: {why}"));
+                if matches!(intent, Intent::Transit { .. }) {
+                    // The run cannot start from here: its clock must not go on.
+                    self.intents.retain(|i| !matches!(i, Intent::Transit { .. }));
+                    self.halt("the move onto the plan was refused");
+                }
             }
             Ok((shape, target, mut mv)) => {
                 let now = self.now;
@@ -815,8 +857,8 @@ impl Console {
     }
 
     /// The target one jog step away from the selected arm's.
-    fn jog_target(&self, action: Action) -> Option<Target> {
-        let (mm, degrees) = STEPS[self.step];
+    fn jog_target(&self, arm: usize, action: Action, step: usize, frame: JogFrame) -> Option<Target> {
+        let (mm, degrees) = STEPS[step.min(STEPS.len() - 1)];
         let (axis, sign, turn) = match action {
             Action::JogXPlus => (Vec3::x(), 1.0, false),
             Action::JogXMinus => (Vec3::x(), -1.0, false),
@@ -832,8 +874,8 @@ impl Console {
             Action::RotZMinus => (Vec3::z(), -1.0, true),
             _ => return None,
         };
-        let state = &self.arms[self.selected];
-        let direction = match self.frame {
+        let state = &self.arms[arm];
+        let direction = match frame {
             JogFrame::Robot => axis,
             JogFrame::Tool => state.target.rotation * axis,
         };
@@ -873,6 +915,22 @@ impl Console {
 
     /// A sequence read and planned (from `start`), or why it could not be.
     pub fn loaded(&mut self, path: String, result: Result<(Sequence, Plan), String>, start: Vec<ArmShape>) {
+        if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running && !r.pausing) {
+            // Planned while the run was paused, answered after it was resumed.
+            self.say(format!(
+                "not loaded: {path} was planned while a sequence was paused, and it is running again; pause or \
+                 abort it ({} or {}), then load the file again",
+                self.key(Action::RunPause),
+                self.key(Action::Abort)
+            ));
+            return;
+        }
+        if let Some(run) = &self.sequence
+            && matches!(run.state, RunState::Paused { .. })
+        {
+            let dropped = run.path.clone();
+            self.say(format!("the paused run of {dropped} is dropped"));
+        }
         match result {
             Err(why) => self.say(format!("cannot load {path}: {why}")),
             Ok((sequence, plan)) => {
@@ -908,10 +966,11 @@ impl Console {
         }
         let state = run.state.clone();
         if action == Action::RunPause && state == RunState::Running {
-            if let Some(run) = &mut self.sequence {
-                run.state = RunState::Paused { halted: None };
-            }
-            self.say("sequence paused");
+            let Some(run) = &mut self.sequence else { return Vec::new() };
+            // Slowed to rest within the cables' acceleration, not stopped in a tick.
+            run.pausing = !run.pausing;
+            let what = if run.pausing { "sequence pausing" } else { "sequence going on" };
+            self.say(what);
             return Vec::new();
         }
         if self.in_flight.is_some() || self.arms.iter().any(ArmState::in_motion) {
@@ -925,7 +984,10 @@ impl Console {
                 return Vec::new();
             }
             RunState::Ready => run.start.iter().copied().enumerate().collect(),
-            _ => run.place(&self.profile, run.clock).map(|p| (p.arm, p.shape)).into_iter().collect(),
+            // Every arm, the one that waits too: it may have been jogged meanwhile.
+            _ => {
+                (0..self.arms.len()).filter_map(|i| run.shape_of(&self.profile, i, run.clock).map(|s| (i, s))).collect()
+            }
         };
         for &(i, shape) in &places {
             if let Some(why) = self.off(i, &shape) {
@@ -956,7 +1018,7 @@ impl Console {
                 run.stop_at = None;
             }
         }
-        run.state = RunState::Running;
+        run.start();
         let stage = run.place(profile, run.clock).map_or(0, |p| p.stage + 1);
         let total = run.sequence.stages.len();
         self.say(format!("sequence running from stage {stage} of {total}"));
@@ -964,7 +1026,11 @@ impl Console {
         // run's clock waits for them.
         let mut effects = Vec::new();
         for (arm, shape) in places {
-            if (self.arms[arm].shape.0 - shape.0).amax() > 1e-12 {
+            // Onto the plan's very counts: a goal within a fit's noise of the
+            // plan may still have its motors a count or two away.
+            let (at, there) = (self.arm_position(arm), self.arm_counts(arm, &shape));
+            let off = (0..CABLES).any(|c| (at[c] - there[c]).abs() > 1e-6);
+            if off || (self.arms[arm].shape.0 - shape.0).amax() > 1e-12 {
                 effects.extend(self.intend(Intent::Transit { arm, shape }));
             }
         }
@@ -990,6 +1056,8 @@ impl Console {
         {
             run.state = RunState::Paused { halted: Some(why.to_string()) };
             run.stop_at = None;
+            run.rate = 0.0;
+            run.pausing = false;
             let stage = run.place(&self.profile, run.clock).map_or(0, |p| p.stage + 1);
             self.say(format!(
                 "sequence halted at stage {stage}: {why}; resuming checks the arm is where the plan expects"
@@ -1008,9 +1076,10 @@ impl Console {
         if run.state != RunState::Running {
             return;
         }
-        let scaled = dt * f64::from(run.override_percent()) / 100.0;
         let before = run.place(&self.profile, run.clock).map_or(0, |p| p.point);
-        let acts = run.advance(scaled);
+        let pausing = run.pausing;
+        let acts = run.advance(dt, self.clock_accel);
+        let paused = pausing && matches!(run.state, RunState::Paused { .. });
         let place = run.place(&self.profile, run.clock);
         let finished = run.state == RunState::Finished;
         // A handle on the plan (no copy), so that the arms can be set while
@@ -1043,6 +1112,9 @@ impl Console {
         if finished {
             self.say("sequence finished");
         }
+        if paused {
+            self.say("sequence paused");
+        }
     }
 
     /// Arm `arm` at `shape` now: its goal, and its motors' positions.
@@ -1064,7 +1136,7 @@ impl Console {
             self.disarm();
             let key = self.key(Action::ClearFault);
             self.say(format!("the pack reports a fault: see the motor table; clear it ({key}) once the cause is gone"));
-        } else if self.arming.is_some() && t.state == PackState::Armed {
+        } else if self.arming.is_some() && self.enable_acked && t.state == PackState::Armed {
             self.arming = None;
             self.armed = true;
             // The pack holds where the motors were when it enabled them.
@@ -1180,10 +1252,11 @@ impl Console {
     /// to the operator.
     pub fn acknowledged(&mut self, code: u8, reply: Reply) {
         let command = crate::link::protocol::command(code);
-        if let (Some(a), Some(c)) = (self.awaiting, command)
-            && a.command == c
-        {
-            self.awaiting = None;
+        if let Some(c) = command {
+            self.awaiting.retain(|a| a.command != c);
+        }
+        if command == Some(Command::Enable) && reply == Reply::Accepted {
+            self.enable_acked = true;
         }
         let name = command.map_or("an unknown command", command_name);
         let why = match reply {
@@ -1205,7 +1278,7 @@ impl Console {
             self.say("link lost: the console has disarmed; the pack's watchdog stops the motors");
         }
         self.link_lost = true;
-        self.awaiting = None;
+        self.awaiting.clear();
         self.disarm();
     }
 
@@ -1227,19 +1300,19 @@ impl Console {
                 self.key(Action::Arm)
             ));
         }
-        if let Some(mut a) = self.awaiting {
-            if self.now - a.first > COMMAND_TIMEOUT {
-                self.awaiting = None;
-                let armed = self.armed || self.arming.is_some();
-                self.disarm();
-                self.say(format!(
-                    "the pack did not acknowledge {} in {COMMAND_TIMEOUT} s: frames are being lost; {}check the link",
-                    command_name(a.command),
-                    if armed { "the console has disarmed; " } else { "" }
-                ));
-            } else if self.now - a.last >= RESEND {
+        if let Some(late) = self.awaiting.iter().position(|a| self.now - a.first > COMMAND_TIMEOUT) {
+            let a = self.awaiting.remove(late);
+            let armed = self.armed || self.arming.is_some();
+            self.disarm();
+            self.say(format!(
+                "the pack did not acknowledge {} in {COMMAND_TIMEOUT} s: frames are being lost; {}check the link",
+                command_name(a.command),
+                if armed { "the console has disarmed; " } else { "" }
+            ));
+        }
+        for a in &mut self.awaiting {
+            if self.now - a.last >= RESEND {
                 a.last = self.now;
-                self.awaiting = Some(a);
                 self.outgoing.push(Message::command(a.command, a.argument));
             }
         }
@@ -1327,7 +1400,9 @@ impl Console {
                     dt * 1e3
                 ));
                 self.was_moving = false;
-                self.outgoing.push(Message::command(Command::QuickStop, 0));
+                if let Effect::Send(m) = self.command(Command::QuickStop, 0) {
+                    self.outgoing.push(m);
+                }
                 return self.hold_setpoint();
             }
         }

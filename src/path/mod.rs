@@ -135,13 +135,36 @@ impl Default for ListOptions {
     }
 }
 
+/// The largest sequence file read, bytes: a 10,000-waypoint cut is well under 1 MiB.
+pub const MAX_FILE_BYTES: u64 = 64 << 20;
+
+/// A regular file's text, up to `MAX_FILE_BYTES` (a device, a pipe or a huge
+/// file is refused rather than read until memory runs out or forever).
+fn read_limited(path: &Path) -> Result<String, String> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let meta = file.metadata().map_err(|e| e.to_string())?;
+    if !meta.is_file() {
+        return Err("it is not a regular file; give the path of a sequence file".into());
+    }
+    if meta.len() > MAX_FILE_BYTES {
+        return Err(format!(
+            "it is {} MiB, more than the {} MiB a sequence may be",
+            meta.len() >> 20,
+            MAX_FILE_BYTES >> 20
+        ));
+    }
+    let mut text = String::new();
+    file.take(MAX_FILE_BYTES + 1).read_to_string(&mut text).map_err(|e| e.to_string())?;
+    Ok(text)
+}
+
 impl Sequence {
     /// Read a sequence file; the kind follows the extension (`.csv`; `.gcode`,
     /// `.nc`, `.ngc`; anything else is TOML).
     pub fn load(path: &Path, options: &ListOptions) -> Result<Sequence, SequenceError> {
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| SequenceError::Read { path: shown.clone(), reason: e.to_string() })?;
+        let text = read_limited(path).map_err(|reason| SequenceError::Read { path: shown.clone(), reason })?;
         let extension = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
         match extension.as_str() {
             "csv" => csv::read(&text, &shown, options),
