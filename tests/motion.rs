@@ -11,7 +11,6 @@ use tendon::cables::{cable_lengths, straight_lengths};
 use tendon::console::action::Action;
 use tendon::link::protocol::{Command, MOTION_ENABLED, Message, PackState, Setpoint, errors};
 use tendon::path::plan::lerp;
-use tendon::path::{Planner, Sequence};
 use tendon::profile::{BUILTIN_TEXT, Profile};
 use tendon::shape::{ArmShape, CABLES};
 
@@ -70,11 +69,7 @@ fn after_a_fault_and_re_arming_nothing_moves_until_a_key() {
 #[test]
 fn a_pack_that_goes_idle_on_its_own_disarms_the_console_and_halts_a_run() {
     let mut rig = Rig::armed();
-    let text = include_str!("../profiles/paths/sample-removal.toml");
-    let sequence = Sequence::from_toml(text, "sample-removal.toml").expect("reads");
-    let start = rig.console.start_shapes();
-    let plan = Planner::new(&rig.console.profile).plan_from(&sequence, &start);
-    rig.console.loaded("sample-removal.toml".into(), Ok((sequence, plan)), start);
+    rig.load_sequence(include_str!("../profiles/paths/sample-removal.toml"), "sample-removal.toml");
     rig.act(Action::RunPause);
     rig.run(1.0);
     let clock = rig.console.sequence.as_ref().expect("loaded").clock;
@@ -211,11 +206,7 @@ fn the_speed_limit_holds_with_a_coarse_encoder() {
 #[test]
 fn resuming_checks_where_the_arm_is_measured_not_where_it_was_sent() {
     let mut rig = Rig::armed();
-    let text = include_str!("../profiles/paths/sample-removal.toml");
-    let sequence = Sequence::from_toml(text, "sample-removal.toml").expect("reads");
-    let start = rig.console.start_shapes();
-    let plan = Planner::new(&rig.console.profile).plan_from(&sequence, &start);
-    rig.console.loaded("sample-removal.toml".into(), Ok((sequence, plan)), start);
+    rig.load_sequence(include_str!("../profiles/paths/sample-removal.toml"), "sample-removal.toml");
     // A pack that reports the right arm's cables 2 mm off where they are sent,
     // with no redraw in between: the telemetry alone refreshes the measured arm.
     let offset = |t: &mut tendon::link::protocol::Telemetry| {
@@ -430,12 +421,7 @@ proptest::proptest! {
                     rig.console.lost();
                 }
                 Event::PackRestart => rig.restart_pack(),
-                Event::LoadCut => {
-                    let sequence = Sequence::from_toml(CUT, "cut.toml").expect("reads");
-                    let start = rig.console.start_shapes();
-                    let plan = Planner::new(&rig.console.profile).plan_from(&sequence, &start);
-                    rig.console.loaded("cut.toml".into(), Ok((sequence, plan)), start);
-                }
+                Event::LoadCut => rig.load_sequence(CUT, "cut.toml"),
             }
             for tick in 0..pause_ms {
                 rig.run(0.001);

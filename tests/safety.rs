@@ -31,10 +31,7 @@ fn loaded() -> Rig {
 
 fn loaded_with(text: &str) -> Rig {
     let mut rig = Rig::armed();
-    let sequence = Sequence::from_toml(text, "sample-removal.toml").expect("reads");
-    let start = rig.console.start_shapes();
-    let plan = Planner::new(&rig.console.profile).plan_from(&sequence, &start);
-    rig.console.loaded("sample-removal.toml".into(), Ok((sequence, plan)), start);
+    rig.load_sequence(text, "sample-removal.toml");
     rig
 }
 

@@ -16,10 +16,7 @@ const EXAMPLE: &str = include_str!("../profiles/paths/sample-removal.toml");
 /// An armed rig with the example loaded (planned from where the arms are).
 fn loaded() -> Rig {
     let mut rig = Rig::armed();
-    let sequence = Sequence::from_toml(EXAMPLE, "sample-removal.toml").expect("reads");
-    let start = rig.console.start_shapes();
-    let plan = Planner::new(&rig.console.profile).plan_from(&sequence, &start);
-    rig.console.loaded("sample-removal.toml".into(), Ok((sequence, plan)), start);
+    rig.load_sequence(EXAMPLE, "sample-removal.toml");
     rig
 }
 

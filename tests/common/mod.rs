@@ -105,6 +105,14 @@ impl Rig {
         self.pack.step(self.t);
     }
 
+    /// Plan the sequence `text` (TOML) from where the arms are, and load it.
+    pub fn load_sequence(&mut self, text: &str, name: &str) {
+        let sequence = tendon::path::Sequence::from_toml(text, name).expect("reads");
+        let start = self.console.start_shapes();
+        let plan = tendon::path::Planner::new(&self.console.profile).plan_from(&sequence, &start);
+        self.console.loaded(name.into(), Ok((sequence, plan)), start);
+    }
+
     /// A rig whose pack has been armed and has run for 10 ms.
     pub fn armed() -> Rig {
         let mut rig = Rig::new();
