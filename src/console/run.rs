@@ -172,7 +172,9 @@ where
                     return;
                 }
             };
+        let realtime = raise_priority();
         runtime.block_on(async move {
+            tracing::debug!(realtime, "stream thread scheduling");
             let (link, keep) = match open().await {
                 Ok(x) => x,
                 Err(e) => {
@@ -191,6 +193,24 @@ where
         Ok(Err(e)) => Err(e),
         Err(_) => Err(anyhow::anyhow!("the stream's thread ended before it started")),
     }
+}
+
+/// Put the calling thread (the stream's) in the real-time FIFO class at a low
+/// real-time priority, where the system allows it (root, or an rtprio limit):
+/// then a busy solver or terminal never keeps the tick waiting. It blocks at
+/// every tick, and the kernel keeps 5% of each core for the rest regardless.
+/// Best effort: false when not allowed, and the thread stays as it was.
+#[cfg(target_os = "linux")]
+fn raise_priority() -> bool {
+    let param = libc::sched_param { sched_priority: 10 };
+    // SAFETY: a system call on the calling thread (0), with a parameter that
+    // lives for the call.
+    unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn raise_priority() -> bool {
+    false
 }
 
 /// Lower the calling thread's scheduling priority (nice +10). Best effort.
