@@ -172,9 +172,7 @@ where
                     return;
                 }
             };
-        let realtime = raise_priority();
         runtime.block_on(async move {
-            tracing::debug!(realtime, "stream thread scheduling");
             let (link, keep) = match open().await {
                 Ok(x) => x,
                 Err(e) => {
@@ -196,20 +194,23 @@ where
 }
 
 /// Put the calling thread (the stream's) in the real-time FIFO class at a low
-/// real-time priority, where the system allows it (root, or an rtprio limit):
-/// then a busy solver or terminal never keeps the tick waiting. It blocks at
-/// every tick, and the kernel keeps 5% of each core for the rest regardless.
-/// Best effort: false when not allowed, and the thread stays as it was.
+/// real-time priority (`realtime`), or back in the normal class, where the
+/// system allows it (root, or an rtprio limit). Real-time, a busy solver or
+/// terminal never keeps the tick waiting; it costs about twice the CPU at
+/// every wake-up here, so the stream asks for it only while something moves.
+/// It blocks at every tick, and the kernel keeps 5% of each core for the rest
+/// regardless. Best effort: false when not allowed.
 #[cfg(target_os = "linux")]
-fn raise_priority() -> bool {
-    let param = libc::sched_param { sched_priority: 10 };
+fn set_realtime(realtime: bool) -> bool {
+    let (policy, priority) = if realtime { (libc::SCHED_FIFO, 10) } else { (libc::SCHED_OTHER, 0) };
+    let param = libc::sched_param { sched_priority: priority };
     // SAFETY: a system call on the calling thread (0), with a parameter that
     // lives for the call.
-    unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
+    unsafe { libc::sched_setscheduler(0, policy, &param) == 0 }
 }
 
 #[cfg(not(target_os = "linux"))]
-fn raise_priority() -> bool {
+fn set_realtime(_realtime: bool) -> bool {
     false
 }
 
@@ -443,6 +444,8 @@ pub struct Controller {
     last_input: Instant,
     /// What the last snapshot showed of the messages, arming and the link.
     published: (u64, bool, bool),
+    /// Whether the stream's thread has asked to run real-time (while busy).
+    realtime: bool,
     stats_at: Instant,
     was_lost: bool,
     failures: u64,
@@ -475,6 +478,7 @@ impl Controller {
             last_publish: now,
             last_input: now,
             published: (0, false, false),
+            realtime: false,
             stats_at: now,
             was_lost: false,
             failures: 0,
@@ -703,7 +707,13 @@ impl Controller {
             }
         }
         self.was_lost = lost;
-        let lively = self.console.busy() || self.last_input.elapsed() < Duration::from_secs(1);
+        let busy = self.console.busy();
+        if busy != self.realtime {
+            self.realtime = busy;
+            let granted = set_realtime(busy);
+            tracing::debug!(realtime = busy, granted, "stream thread scheduling");
+        }
+        let lively = busy || self.last_input.elapsed() < Duration::from_secs(1);
         let rate = if lively { SNAPSHOT_RATE } else { SNAPSHOT_RATE_STILL };
         // Something said, armed or disarmed, lost or back: shown at once.
         let news = (self.console.said, self.console.armed, self.console.link_lost) != self.published;
