@@ -168,3 +168,24 @@ fn an_existing_file_is_never_truncated() {
     assert_eq!(std::fs::read(&file).expect("still there"), b"the last session, up to its crash");
     let _ = std::fs::remove_file(file);
 }
+
+#[test]
+fn a_recorded_profile_that_no_longer_validates_is_replayed_on_the_built_in_one_and_says_so() {
+    use tendon::record::{Record, SessionRecord, read::Recording};
+    // An older recording whose profile lacks accel_mm_s2 (it was not required then).
+    let old = tendon::profile::BUILTIN_TEXT.replace(", accel_mm_s2 = 200.0 }", " }");
+    let session = SessionRecord {
+        version: "0.0.9".into(),
+        link: "mock".into(),
+        profile_source: "old.toml".into(),
+        profile_toml: old,
+    };
+    let recording = Recording { records: vec![(0, Record::Session(session))], skipped: 0, truncated: false };
+    let (_, console) = tendon::console::replay::Replay::new("old.mcap".into(), recording).expect("replays");
+    let said: Vec<&str> = console.log.iter().map(|(_, m)| m.as_str()).collect();
+    assert!(
+        said.iter()
+            .any(|m| m.starts_with("the recorded profile no longer validates (old.toml:") && m.contains("accel_mm_s2")),
+        "{said:?}"
+    );
+}

@@ -39,13 +39,31 @@ impl Replay {
         let start = records.first().map_or(0, |r| r.0);
         let end = records.last().map_or(0, |r| r.0);
         let recorded = records.iter().find_map(|(_, r)| match r {
-            Record::Session(s) => Profile::from_toml(&s.profile_toml, &s.profile_source).ok(),
+            Record::Session(s) => Some(Profile::from_toml(&s.profile_toml, &s.profile_source)),
             _ => None,
         });
-        let mut console = Console::new(match recorded {
-            Some(p) => p,
-            None => Profile::builtin()?,
-        });
+        // The profile the session ran with; if it no longer validates (a newer
+        // tendon is stricter) the built-in one stands in, and the replay says so.
+        let (profile, fallback) = match recorded {
+            Some(Ok(p)) => (p, None),
+            Some(Err(e)) => {
+                let first = e.to_string().lines().next().unwrap_or_default().to_string();
+                (
+                    Profile::builtin()?,
+                    Some(format!(
+                        "the recorded profile no longer validates ({first}): replayed on the built-in profile, whose cables and limits may differ"
+                    )),
+                )
+            }
+            None => (
+                Profile::builtin()?,
+                Some("the recording holds no profile: replayed on the built-in profile".to_string()),
+            ),
+        };
+        let mut console = Console::new(profile);
+        if let Some(why) = fallback {
+            console.say(why);
+        }
         if recording.truncated {
             console.say("this recording ends mid-chunk (the console was killed): replayed to its last complete chunk");
         }
