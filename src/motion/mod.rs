@@ -43,8 +43,7 @@ pub struct Move {
     /// cables leaves over), faded out along the move so that it starts exactly
     /// where the motors are and ends exactly on `to`.
     pub offset: Counts,
-    /// The counts of `from` and `to`'s cables, and the straight lengths, kept
-    /// for the stream.
+    /// The arm's straight cable lengths, kept for the stream.
     straight: CableLengths,
 }
 
