@@ -88,17 +88,12 @@ fn a_pack_that_goes_idle_on_its_own_disarms_the_console_and_halts_a_run() {
     assert!(rig.console.log.back().is_some_and(|(_, m)| m.starts_with("refused: disarmed")));
 }
 
-/// A rig whose commands to the pack are lost (the stream still arrives).
-fn deaf_to_commands(rig: &mut Rig, action: Action) {
-    // The console's first send is lost, as a lost datagram would be.
-    let _ = rig.console.act(action);
-}
-
 #[test]
 fn a_lost_command_is_sent_again_and_one_never_answered_is_a_fault_of_the_link() {
     let mut rig = Rig::new();
     rig.run(0.01);
-    deaf_to_commands(&mut rig, Action::Arm);
+    // The enable's first send is lost, as a lost datagram would be.
+    let _ = rig.console.act(Action::Arm);
     // Sent again within the resend period: the pack arms, the console follows.
     rig.run(0.1);
     assert_eq!(rig.measured().state, PackState::Armed);
@@ -373,21 +368,6 @@ fn moves(action: Action) -> bool {
     )
 }
 
-const CUT: &str = r#"
-name = "short cut"
-tool_axis = [0.0, 0.0, 1.0]
-[[stages]]
-kind = "approach"
-arm = "left"
-feed_mm_s = 5.0
-waypoints = [[-80.0, 0.0, 574.0]]
-[[stages]]
-kind = "cut"
-arm = "left"
-feed_mm_s = 2.0
-waypoints = [[-76.0, 0.0, 574.0], [-76.0, 3.0, 574.0]]
-"#;
-
 proptest::proptest! {
     #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
 
@@ -421,7 +401,7 @@ proptest::proptest! {
                     rig.console.lost();
                 }
                 Event::PackRestart => rig.restart_pack(),
-                Event::LoadCut => rig.load_sequence(CUT, "cut.toml"),
+                Event::LoadCut => rig.load_sequence(common::live::SHORT_CUT, "cut.toml"),
             }
             for tick in 0..pause_ms {
                 rig.run(0.001);

@@ -133,13 +133,7 @@ fn a_feed_too_fast_for_the_cables_fails_and_says_what_feed_would_do() {
     assert_eq!((f.stage, f.waypoint), (4, Some(1)), "{f}");
     assert!(f.reason.contains("above its limit") && f.reason.contains("lower the feed to"), "{f}");
     // The feed it names does pass.
-    let feed: f64 = f
-        .reason
-        .split("lower the feed to ")
-        .nth(1)
-        .and_then(|r| r.split(' ').next())
-        .and_then(|v| v.parse().ok())
-        .expect("a feed");
+    let feed: f64 = number_after(&f.reason, "lower the feed to ").expect("a feed");
     assert!(feed > 10.0, "a feed above the example's own: {feed}");
     let slower = edited(
         "feed_mm_s = 10.0\nwaypoints = [[-100.0, -20.0, 526.0]]",
@@ -502,23 +496,11 @@ fn a_path_bending_too_sharply_for_its_feed_fails_on_acceleration_and_says_what_f
     let f = fast.failures.first().expect("it fails");
     assert!(f.reason.contains("would accelerate at") && f.reason.contains("lower the feed to"), "{f}");
     // The acceleration it names is the one the planned points have.
-    let named: f64 = f
-        .reason
-        .split("accelerate at ")
-        .nth(1)
-        .and_then(|r| r.split(' ').next())
-        .and_then(|v| v.parse().ok())
-        .expect("a value");
+    let named: f64 = number_after(&f.reason, "accelerate at ").expect("a value");
     let (found, limit) = hardest_acceleration(&profile, &fast, 0);
     assert!(found > limit && (named - found).abs() < 0.05 * found, "named {named}, found {found} (limit {limit})");
     // The feed it names passes, and its points are within every limit.
-    let feed: f64 = f
-        .reason
-        .split("lower the feed to ")
-        .nth(1)
-        .and_then(|r| r.split(' ').next())
-        .and_then(|v| v.parse().ok())
-        .expect("a feed");
+    let feed: f64 = number_after(&f.reason, "lower the feed to ").expect("a feed");
     assert!(feed > 5.0 && feed < 10.0, "{feed}");
     let slower = plan(&zigzag(feed));
     assert!(slower.passed(), "{:?}", slower.failures);
@@ -531,4 +513,9 @@ fn a_device_or_a_pipe_is_refused_as_a_sequence_not_read_forever() {
     let options = tendon::path::ListOptions::default();
     let why = tendon::path::Sequence::load(std::path::Path::new("/dev/zero"), &options).expect_err("refused");
     assert!(why.to_string().contains("not a regular file"), "{why}");
+}
+
+/// The number a failure's reason gives after `words` ("lower the feed to 8.1 mm/s").
+fn number_after(reason: &str, words: &str) -> Option<f64> {
+    reason.split(words).nth(1)?.split(' ').next()?.parse().ok()
 }

@@ -65,8 +65,6 @@ pub enum Input {
     /// A key as the terminal delivered it: the controller reads it as the
     /// file prompt's text or as the keymap's action, by its own state.
     Key(KeyEvent),
-    /// An action, as a key would ask for it.
-    Act(Action),
     Load(PathBuf),
     /// Stop the robot for an exit the operator did not ask for.
     Stop(String),
@@ -526,7 +524,6 @@ impl Controller {
     async fn input(&mut self, input: Input) {
         let effects = match input {
             Input::Key(key) => self.key(&key),
-            Input::Act(action) => self.act(action, String::new()),
             Input::Load(path) => vec![Effect::Load(path)],
             Input::Stop(why) => {
                 self.stop(&why).await;

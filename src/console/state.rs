@@ -138,16 +138,7 @@ impl ArmState {
     }
 }
 
-/// The latest solve, for the tip panel.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SolveReport {
-    pub arm: usize,
-    pub reached: bool,
-    pub position_error: f64,
-    pub rotation_error: f64,
-    pub iterations: usize,
-    pub elapsed: Duration,
-}
+pub use crate::motion::job::SolveReport;
 
 /// What the console knows of its link, copied in by the loop that owns it.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -484,13 +475,13 @@ impl Console {
 
 impl Console {
     /// Send a command and wait for its acknowledgement (sent again until then).
-    fn command(&mut self, command: Command, argument: u16) -> Effect {
+    fn command(&mut self, command: Command, argument: u16) -> Message {
         self.awaiting.retain(|a| a.command != command);
         self.awaiting.push(Awaiting { command, argument, first: self.now, last: self.now });
         if command == Command::Enable {
             self.enable_acked = false;
         }
-        Effect::Send(Message::command(command, argument))
+        Message::command(command, argument)
     }
 
     /// The one function that changes the state from an operator action.
@@ -502,11 +493,11 @@ impl Console {
                 self.disarm();
                 self.spindle_on = false;
                 self.say("STOP: every motor quick-stopped, the console disarmed");
-                return vec![self.command(Command::QuickStop, 0)];
+                return vec![Effect::Send(self.command(Command::QuickStop, 0))];
             }
             Action::Quit => {
                 self.disarm();
-                return vec![self.command(Command::QuickStop, 0), Effect::Quit];
+                return vec![Effect::Send(self.command(Command::QuickStop, 0)), Effect::Quit];
             }
             Action::Help => self.help = !self.help,
             Action::NextPanel => self.panel = self.panel.next(),
@@ -564,14 +555,14 @@ impl Console {
                 self.halt("disarmed");
                 self.disarm();
                 self.say("disarmed");
-                return vec![self.command(Command::Disable, 0)];
+                return vec![Effect::Send(self.command(Command::Disable, 0))];
             }
-            Action::ClearFault => return vec![self.command(Command::ClearFault, 0)],
+            Action::ClearFault => return vec![Effect::Send(self.command(Command::ClearFault, 0))],
             Action::SetZero => {
                 if self.armed || self.arming.is_some() {
                     self.say("refused: set zero needs the pack disarmed");
                 } else {
-                    return vec![self.command(Command::SetZero, 0)];
+                    return vec![Effect::Send(self.command(Command::SetZero, 0))];
                 }
             }
             _ => {
@@ -652,7 +643,7 @@ impl Console {
         self.settle();
         self.arming = Some(self.now);
         self.say("arming: waiting for the pack to report ARMED");
-        vec![self.command(Command::Enable, 0)]
+        vec![Effect::Send(self.command(Command::Enable, 0))]
     }
 
     /// A motor the pack reports outside its travel, which arming would command
@@ -799,15 +790,8 @@ impl Console {
             return Vec::new();
         }
         self.in_flight = None;
-        if let Some(s) = outcome.solved {
-            self.solve = Some(SolveReport {
-                arm: outcome.arm,
-                reached: s.reached,
-                position_error: s.position_error,
-                rotation_error: s.rotation_error,
-                iterations: s.iterations,
-                elapsed: s.elapsed,
-            });
+        if outcome.solved.is_some() {
+            self.solve = outcome.solved;
         }
         let mut effects = Vec::new();
         match outcome.result {
@@ -1400,9 +1384,8 @@ impl Console {
                     dt * 1e3
                 ));
                 self.was_moving = false;
-                if let Effect::Send(m) = self.command(Command::QuickStop, 0) {
-                    self.outgoing.push(m);
-                }
+                let stop = self.command(Command::QuickStop, 0);
+                self.outgoing.push(stop);
                 return self.hold_setpoint();
             }
         }

@@ -39,7 +39,8 @@ pub struct Job {
 
 /// The solver's report on a jog, for the tip panel.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Solved {
+pub struct SolveReport {
+    pub arm: usize,
     pub reached: bool,
     pub position_error: f64,
     pub rotation_error: f64,
@@ -51,7 +52,7 @@ pub struct Solved {
 pub struct Outcome {
     pub id: u64,
     pub arm: usize,
-    pub solved: Option<Solved>,
+    pub solved: Option<SolveReport>,
     /// The new goal and the move there, or why there is none.
     pub result: Result<(ArmShape, Target, Move), String>,
 }
@@ -75,7 +76,8 @@ impl Job {
                 let obstacle = other_arm.zip(obstacle).map(|((a, _), shape)| Obstacle { arm: a, shape });
                 let request = Request { arm, motors, start, target, mode };
                 let solution = solve(&request, obstacle.as_ref(), &self.settings);
-                outcome.solved = Some(Solved {
+                outcome.solved = Some(SolveReport {
+                    arm: self.arm,
                     reached: solution.reached,
                     position_error: solution.position_error,
                     rotation_error: solution.rotation_error,

@@ -126,8 +126,8 @@ impl Move {
     /// The nine motors' commanded counts at stream time `t`.
     pub fn counts_at(&self, arm: &Arm, motors: &[&Motor; CABLES], t: f64) -> Counts {
         let s = self.fraction(t);
-        let l = cable_lengths(arm, &lerp(&self.from, &self.to, s));
-        std::array::from_fn(|c| (l[c] - self.straight[c]) * motors[c].counts_per_mm() + (1.0 - s) * self.offset[c])
+        let on_line = counts_of(arm, motors, &self.straight, &lerp(&self.from, &self.to, s));
+        std::array::from_fn(|c| on_line[c] + (1.0 - s) * self.offset[c])
     }
 
     /// Shapes along the move, at most `spacing_mm` of tip travel apart, both
