@@ -17,6 +17,7 @@ use std::time::{Duration, Instant};
 use tendon::console::keymap::Keymap;
 use tendon::console::run::{Input, Settings, start};
 use tendon::console::state::Console;
+use tendon::link::auth::Key;
 use tendon::link::protocol::{MOTORS, Message, decode, encode};
 use tendon::link::transport::{Address, Link};
 use tendon::mock::{Pack, PackConfig};
@@ -35,13 +36,13 @@ async fn pack(socket: UdpSocket, mut pack: Pack, arrivals: mpsc::UnboundedSender
     loop {
         let Ok((n, peer)) = socket.recv_from(&mut datagram).await else { continue };
         let arrived = Instant::now();
-        let Ok(frame) = decode(&datagram[..n]) else { continue };
+        let Ok(frame) = decode(&datagram[..n], pack.signer()) else { continue };
         let now = start.elapsed().as_secs_f64();
         if let Message::Setpoint(s) = &frame.message {
             let _ = arrivals.send((arrived, s.positions, s.time_us));
         }
         let is_setpoint = matches!(frame.message, Message::Setpoint(_));
-        let reply = pack.handle(frame, now);
+        let reply = pack.handle(frame, Some(peer), now);
         let mut replies: Vec<_> = reply.into_iter().collect();
         if is_setpoint {
             pack.step(now);
@@ -49,7 +50,7 @@ async fn pack(socket: UdpSocket, mut pack: Pack, arrivals: mpsc::UnboundedSender
         }
         for r in replies {
             out.clear();
-            encode(&r, &mut out);
+            encode(&r, pack.signer(), &mut out);
             let _ = socket.send_to(&out, peer).await;
         }
     }
@@ -71,7 +72,9 @@ fn main() {
         tokio::spawn(pack(socket, Pack::new(PackConfig::from_profile(&profile)), arrivals_tx));
         let settings = Settings { period: Duration::from_millis(1), timeout: Duration::from_millis(250), keymap };
         let handle =
-            start(Console::new(profile), settings, None, move || async move { Ok((Link::open_polled(&address).await?, ())) })
+            start(Console::new(profile), settings, None, move || async move {
+                Ok((Link::open_polled(&address, &Key::unauthenticated()).await?, ()))
+            })
                 .expect("the controller starts");
         let press = |code, modifiers| {
             handle.send(Input::Key(KeyEvent::new(code, modifiers)));

@@ -1,10 +1,12 @@
 //! CPU cost of the UDP link at its working rate. Target (issue 4): 1 kHz
 //! setpoints with telemetry back at 1 kHz under 10% of one core on each side.
-//! The pack is `tendon mock` in its own process; the console side is this one,
-//! on a single-threaded runtime. CPU time is read from /proc (Linux).
+//! The pack is `tendon mock --key` in its own process; the console side is this
+//! one, on a single-threaded runtime; both sign and check every frame with the
+//! same key. CPU time is read from /proc (Linux).
 
 use std::io::BufRead;
 use std::time::{Duration, Instant};
+use tendon::link::auth::Key;
 use tendon::link::protocol::{Command, MOTION_ENABLED, MOTORS, Message, Setpoint};
 use tendon::link::transport::Link;
 
@@ -22,8 +24,14 @@ fn main() {
     if std::env::args().any(|a| a == "--list") {
         return;
     }
+    let dir = std::env::temp_dir().join(format!("tendon-link-cpu-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("a temporary directory");
+    let key_file = dir.join("link.key");
+    let _ = std::fs::remove_file(&key_file);
+    let key = Key::generate(&key_file).expect("a key");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_tendon"))
-        .args(["mock", "--udp", "127.0.0.1:0"])
+        .args(["mock", "--udp", "127.0.0.1:0", "--key"])
+        .arg(&key_file)
         .stdout(std::process::Stdio::piped())
         .spawn()
         .expect("tendon mock starts");
@@ -35,8 +43,8 @@ fn main() {
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
     let seconds = 10.0;
     let (console_cpu, pack_cpu, received) = runtime.block_on(async {
-        let mut link = Link::open(&address.parse().expect("address")).await.expect("open");
-        link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+        let mut link = Link::open(&address.parse().expect("address"), &key).await.expect("open");
+        link.connect(Duration::from_secs(2)).await.expect("a session with the pack");
         link.send(Message::command(Command::Enable, 0)).await.expect("sent");
         let mut tick = tokio::time::interval(Duration::from_millis(1));
         let start = Instant::now();
@@ -54,12 +62,14 @@ fn main() {
         let wall = start.elapsed().as_secs_f64();
         let c = (cpu_seconds("self").expect("cpu") - c0) / wall;
         let p = (cpu_seconds(&pid).expect("cpu") - p0) / wall;
-        (c, p, link.stats.received)
+        (c, p, (link.stats.received, link.stats.error_total()))
     });
     let _ = child.kill();
     let _ = child.wait();
+    let _ = std::fs::remove_dir_all(&dir);
+    let (received, refused) = received;
     println!(
-        "udp link at 1 kHz for {seconds} s: console {:.1}% of one core, pack {:.1}% of one core; {} telemetry frames back ({:.0}/s)",
+        "signed udp link at 1 kHz for {seconds} s: console {:.1}% of one core, pack {:.1}% of one core; {} telemetry frames back ({:.0}/s), {refused} refused",
         console_cpu * 100.0,
         pack_cpu * 100.0,
         received,

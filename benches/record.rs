@@ -38,9 +38,15 @@ fn records(k: u64) -> (Record, Record) {
         m.velocity = 120;
         m.current_ma = 310;
     }
-    let t =
-        Telemetry { time_us: k * 1000, last_setpoint: k as u32, state: PackState::Armed, spindle_rpm: 7990, motors };
-    (Record::setpoint(k as u32, &setpoint), Record::telemetry(k as u32, &t, &positions))
+    let t = Telemetry {
+        time_us: k * 1000,
+        last_setpoint: k,
+        state: PackState::Armed,
+        spindle_rpm: 7990,
+        refused: 0,
+        motors,
+    };
+    (Record::setpoint(k, &setpoint), Record::telemetry(k, &t, &positions))
 }
 
 /// CPU of ten seconds of a 1 kHz loop that makes both records, recording them or not.

@@ -177,22 +177,33 @@ fn a_terminal_that_goes_away_stops_the_robot() {
     assert!(diagnostics.contains("stopping the robot"), "{diagnostics}");
 }
 
-/// The telemetry a pack sends to whoever last sent it a valid frame.
+/// The telemetry of a pack, to a new console: its hello (every 50 ms until
+/// welcomed: a pack still armed refuses it), then the session's first telemetry.
 fn probe_pack(port: u16) -> tendon::link::protocol::Telemetry {
-    use tendon::link::protocol::{Frame, Message, decode, encode};
+    use tendon::link::auth::Signer;
+    use tendon::link::protocol::{Message, decode, encode};
+    use tendon::link::session::ConsoleSession;
+    use tendon::link::stats::LinkStats;
     let socket = std::net::UdpSocket::bind("127.0.0.1:0").expect("a socket");
     socket.connect(("127.0.0.1", port)).expect("connect");
-    socket.set_read_timeout(Some(Duration::from_secs(2))).expect("timeout");
-    let mut out = Vec::new();
-    encode(&Frame { sequence: 1, message: Message::Heartbeat { time_us: 0 } }, &mut out);
-    socket.send(&out).expect("sent");
+    socket.set_read_timeout(Some(Duration::from_millis(50))).expect("timeout");
+    let (signer, mut session, mut stats) = (Signer::unauthenticated(), ConsoleSession::default(), LinkStats::default());
     let mut buf = [0u8; 2048];
-    loop {
-        let n = socket.recv(&mut buf).expect("the pack answers");
-        if let Ok(Frame { message: Message::Telemetry(t), .. }) = decode(&buf[..n]) {
-            return *t;
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(2) {
+        if session.id().is_none() {
+            let mut out = Vec::new();
+            encode(&session.hello(), &signer, &mut out);
+            socket.send(&out).expect("sent");
+        }
+        while let Ok(n) = socket.recv(&mut buf) {
+            let taken = decode(&buf[..n], &signer).and_then(|f| session.admit(f, &mut stats));
+            if let Ok(tendon::link::protocol::Frame { message: Message::Telemetry(t), .. }) = taken {
+                return *t;
+            }
         }
     }
+    panic!("no telemetry for a new console within 2 s (a hello is refused while the pack is armed): {stats:?}");
 }
 
 #[test]

@@ -6,7 +6,11 @@ use common::live::{CutFile, Live};
 use crossterm::event::{KeyCode, KeyModifiers};
 use std::time::{Duration, Instant};
 use tendon::console::sequence::RunState;
+use tendon::link::auth::{Key, Signer};
+use tendon::link::limits::Limits;
 use tendon::link::protocol::{Frame, MOTORS, Message, MotorReport, MotorState, PackState, Telemetry, decode, encode};
+use tendon::link::session::{Admitted, PackSession, PackView};
+use tendon::link::stats::LinkStats;
 use tendon::link::transport::{Address, Link};
 use tendon::mock::serve::{Impairments, in_process};
 use tendon::mock::{Pack, PackConfig, XorShift};
@@ -80,37 +84,50 @@ fn next(rng: &mut XorShift) -> u64 {
 }
 
 /// A peer that answers the console with everything a broken or hostile pack
-/// might send, and checks every setpoint it gets.
+/// might send, and checks every setpoint it gets. It knows the link's key (the
+/// all-zero key of a loopback link), so it can welcome the console into a
+/// session of its own and sign what it floods it with.
 async fn hostile(socket: UdpSocket, profile: Profile, seconds: f64) -> (u64, u64) {
     let mut rng = XorShift::new(99);
+    let signer = Signer::unauthenticated();
+    let mut session = PackSession::default();
+    let view = PackView { armed: false, quiet_after: 0.1, unauthenticated: true };
+    let digest = Limits::from_profile(&profile).digest();
+    let mut stats = LinkStats::default();
     let mut buf = [0u8; 4096];
     let mut out = Vec::new();
-    let mut sequence = 0u32;
     let mut setpoints = 0u64;
     let mut outside = 0u64;
     let mut old: Option<Vec<u8>> = None;
     let start = Instant::now();
-    let mut peer = None;
     let mut flood = tokio::time::interval(Duration::from_micros(100));
     while start.elapsed().as_secs_f64() < seconds {
         tokio::select! {
             got = socket.recv_from(&mut buf) => {
                 let Ok((n, from)) = got else { continue };
-                peer = Some(from);
-                if let Ok(Frame { message: Message::Setpoint(s), .. }) = decode(&buf[..n]) {
-                    setpoints += 1;
-                    for (i, &p) in s.positions.iter().enumerate() {
-                        let Some(m) = profile.motor((i + 1) as u8) else { continue };
-                        if !m.within_travel(m.change_mm(i64::from(p))) {
-                            outside += 1;
+                let now = start.elapsed().as_secs_f64();
+                let admitted = decode(&buf[..n], &signer).and_then(|f| session.admit(f, Some(from), now, view, &mut stats));
+                match admitted {
+                    Ok(Admitted::Hello { nonce }) => {
+                        out.clear();
+                        encode(&session.frame(Message::Welcome { nonce, limits: digest }), &signer, &mut out);
+                        let _ = socket.send_to(&out, from).await;
+                    }
+                    Ok(Admitted::Take(Frame { message: Message::Setpoint(s), .. })) => {
+                        setpoints += 1;
+                        for (i, &p) in s.positions.iter().enumerate() {
+                            let Some(m) = profile.motor((i + 1) as u8) else { continue };
+                            if !m.within_travel(m.change_mm(i64::from(p))) {
+                                outside += 1;
+                            }
                         }
                     }
+                    _ => {}
                 }
             }
             _ = flood.tick() => {
-                let Some(peer) = peer else { continue };
+                let Some(Some(peer)) = session.peer() else { continue };
                 // Ten times the normal rate, a frame of some kind every 100 us.
-                sequence += 1;
                 let kind = next(&mut rng) % 8;
                 let mut motors = [MotorReport { state: MotorState::Enabled, ..MotorReport::default() }; MOTORS];
                 match kind {
@@ -125,9 +142,9 @@ async fn hostile(socket: UdpSocket, profile: Profile, seconds: f64) -> (u64, u64
                         m.position = (next(&mut rng) % 200) as i32 - 100;
                     },
                 }
-                let t = Telemetry { time_us: 0, last_setpoint: 0, state: PackState::Armed, spindle_rpm: u16::MAX, motors };
+                let t = Telemetry { time_us: 0, last_setpoint: 0, state: PackState::Armed, spindle_rpm: u16::MAX, refused: u32::MAX, motors };
                 out.clear();
-                encode(&Frame { sequence, message: Message::Telemetry(Box::new(t)) }, &mut out);
+                encode(&session.frame(Message::Telemetry(Box::new(t))), &signer, &mut out);
                 let bytes: Vec<u8> = match kind {
                     2 => (0..next(&mut rng) % 300).map(|_| next(&mut rng) as u8).collect(),  // noise
                     3 => out[..out.len() / 2].to_vec(),                                // truncated
@@ -152,7 +169,7 @@ async fn a_hostile_peer_is_counted_and_shown_and_never_gets_a_setpoint_outside_t
     let socket = UdpSocket::bind("127.0.0.1:0").await.expect("a socket");
     let address = Address::Udp(socket.local_addr().expect("bound").to_string());
     let peer = tokio::spawn(hostile(socket, profile.clone(), 4.0));
-    let link = Link::open(&address).await.expect("loopback");
+    let link = Link::open(&address, &Key::unauthenticated()).await.expect("loopback");
     let mut live = Live::start(link, 1000.0, None);
     live.until("telemetry", 2.0, |c| c.pack.is_some()).await;
     // The operator arms (onto positions far outside travel, some of the time) and jogs.

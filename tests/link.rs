@@ -2,6 +2,7 @@
 //! the mock pack over an in-process channel, UDP and a pseudo-terminal pair.
 
 use std::time::Duration;
+use tendon::link::auth::Key;
 use tendon::link::protocol::{Command, Frame, MOTION_ENABLED, MOTORS, Message, PackState, Reply, Setpoint, Telemetry};
 use tendon::link::transport::Link;
 use tendon::mock::serve::{Impairments, PackWire, in_process, spawn};
@@ -18,13 +19,21 @@ fn pack() -> Pack {
     Pack::new(PackConfig::from_profile(&Profile::builtin().expect("valid")))
 }
 
+/// A key both ends share, as `tendon keygen` makes them.
+fn key() -> Key {
+    Key::random().expect("system randomness")
+}
+
+/// Time enough for a welcome on a loaded machine (hellos go every 50 ms).
+const CONNECT: Duration = Duration::from_secs(2);
+
 fn setpoint(positions: [i32; MOTORS]) -> Message {
     Message::Setpoint(Setpoint { time_us: 0, positions, spindle_rpm: 0, flags: MOTION_ENABLED })
 }
 
 /// Send a command and wait for its acknowledgement (telemetry in between is skipped).
 async fn command(link: &mut Link, command: Command) -> Reply {
-    let sequence = link.send(Message::command(command, 0)).await.expect("sent");
+    let sequence = link.send(Message::command(command, 0)).await.expect("sent").expect("in a session");
     let deadline = Instant::now() + Duration::from_secs(2);
     while Instant::now() < deadline {
         if let Ok(Some(Frame { message: Message::Ack { sequence: s, reply, .. }, .. })) =
@@ -70,7 +79,7 @@ async fn drive_until(
 async fn in_process_the_pack_moves_as_told() {
     let _serial = SERIAL.lock().await;
     let (mut link, _pack) = in_process(pack(), Impairments::default());
-    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    link.connect(CONNECT).await.expect("welcomed");
     assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
     let mut goal = [0; MOTORS];
     goal[2] = 1500;
@@ -85,26 +94,35 @@ async fn udp_ten_thousand_setpoints_at_1_khz_arrive_in_order_with_only_the_injec
     let socket = UdpSocket::bind("127.0.0.1:0").await.expect("bind");
     let address = socket.local_addr().expect("address");
     let impairments = Impairments { drop: 0.05, seed: 7, ..Impairments::default() };
-    let running = spawn(pack(), PackWire::Udp(socket), impairments);
-    let mut link = Link::open(&format!("udp://{address}").parse().expect("address")).await.expect("open");
-    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
-    // Commands may be lost to the injected 5%: retry until acknowledged.
-    let mut armed = false;
-    for _ in 0..20 {
-        let seq = link.send(Message::command(Command::Enable, 0)).await.expect("sent");
-        let deadline = Instant::now() + Duration::from_millis(100);
-        while Instant::now() < deadline && !armed {
-            if let Ok(Some(Frame { message: Message::Ack { sequence, .. }, .. })) =
-                link.recv(Duration::from_millis(20)).await
-            {
-                armed = sequence == seq;
-            }
-        }
+    let key = key();
+    let running = spawn(pack().with_key(&key), PackWire::Udp(socket), impairments);
+    let mut link = Link::open(&format!("udp://{address}").parse().expect("address"), &key).await.expect("open");
+    // Hellos and welcomes may be lost to the injected 5% too: connect retries.
+    link.connect(CONNECT).await.expect("welcomed");
+    // Commands may be lost: enable every 100 ms until acknowledged, feeding the
+    // watchdog meanwhile (the pack may be armed and its acknowledgement lost).
+    let (mut enables, mut armed) = (Vec::new(), false);
+    let mut tick = interval(Duration::from_millis(1));
+    for k in 0..2000 {
         if armed {
             break;
         }
+        tick.tick().await;
+        let message =
+            if k % 100 == 0 { Message::command(Command::Enable, 0) } else { Message::Heartbeat { time_us: 0 } };
+        let seq = link.send(message.clone()).await.expect("sent").expect("in a session");
+        if matches!(message, Message::Command { .. }) {
+            enables.push(seq);
+        }
+        while let Ok(Some(frame)) = link.recv(Duration::ZERO).await {
+            if let Message::Ack { sequence, reply, .. } = frame.message {
+                armed |= enables.contains(&sequence) && reply == Reply::Accepted;
+            }
+        }
     }
     assert!(armed, "the pack never acknowledged enable");
+    // The last heartbeat may still be on its way: let it land before counting.
+    tokio::time::sleep(Duration::from_millis(20)).await;
     let before = running.pack.lock().expect("pack").stats.received;
     let dropped_before = running.counts.lock().expect("counts").dropped_in;
     let mut tick = interval(Duration::from_millis(1));
@@ -115,7 +133,7 @@ async fn udp_ten_thousand_setpoints_at_1_khz_arrive_in_order_with_only_the_injec
     for k in 0..10_000 {
         tick.tick().await;
         positions[0] = k % 500;
-        last_sent = link.send(setpoint(positions)).await.expect("sent");
+        last_sent = link.send(setpoint(positions)).await.expect("sent").expect("in a session");
         // Drain telemetry as it comes, checking the applied sequence never goes back.
         while let Ok(Some(frame)) = link.recv(Duration::ZERO).await {
             if let Message::Telemetry(t) = frame.message {
@@ -161,9 +179,10 @@ async fn udp_watchdog_stops_the_pack_within_100_ms_of_silence() {
     let _serial = SERIAL.lock().await;
     let socket = UdpSocket::bind("127.0.0.1:0").await.expect("bind");
     let address = socket.local_addr().expect("address");
-    let running = spawn(pack(), PackWire::Udp(socket), Impairments::default());
-    let mut link = Link::open(&format!("udp://{address}").parse().expect("address")).await.expect("open");
-    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    let key = key();
+    let running = spawn(pack().with_key(&key), PackWire::Udp(socket), Impairments::default());
+    let mut link = Link::open(&format!("udp://{address}").parse().expect("address"), &key).await.expect("open");
+    link.connect(CONNECT).await.expect("welcomed");
     assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
     let mut goal = [0; MOTORS];
     goal[0] = 5000;
@@ -195,9 +214,10 @@ async fn udp_watchdog_stops_the_pack_within_100_ms_of_silence() {
 async fn serial_over_a_pseudo_terminal_pair() {
     let _serial = SERIAL.lock().await;
     let (console_end, pack_end) = tokio_serial::SerialStream::pair().expect("pty pair");
-    let _running = spawn(pack(), PackWire::Serial(pack_end), Impairments::default());
-    let mut link = Link::serial(console_end);
-    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    let key = key();
+    let _running = spawn(pack().with_key(&key), PackWire::Serial(pack_end), Impairments::default());
+    let mut link = Link::serial(console_end, &key);
+    link.connect(CONNECT).await.expect("welcomed");
     assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
     let mut goal = [0; MOTORS];
     goal[5] = -800;
@@ -223,8 +243,9 @@ async fn the_mock_pack_runs_as_its_own_process() {
     lines.read_line(&mut first).expect("it says where it listens");
     let address = first.trim().rsplit(' ').next().expect("an address").to_string();
     assert!(address.starts_with("udp://127.0.0.1:"), "{first}");
-    let mut link = Link::open(&address.parse().expect("address")).await.expect("open");
-    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    // No --key: the all-zero key, allowed on this machine.
+    let mut link = Link::open(&address.parse().expect("address"), &Key::unauthenticated()).await.expect("open");
+    link.connect(CONNECT).await.expect("welcomed");
     let reply = command(&mut link, Command::Enable).await;
     let mut goal = [0; MOTORS];
     goal[1] = 700;
@@ -244,7 +265,7 @@ async fn injected_delay_shows_in_the_round_trip() {
     let _serial = SERIAL.lock().await;
     let impairments = Impairments { delay: Duration::from_millis(20), ..Impairments::default() };
     let (mut link, _pack) = in_process(pack(), impairments);
-    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    link.connect(CONNECT).await.expect("welcomed");
     assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
     let mut tick = interval(Duration::from_millis(1));
     for _ in 0..300 {
@@ -261,44 +282,80 @@ async fn injected_delay_shows_in_the_round_trip() {
 async fn connect_mock_starts_an_in_process_pack() {
     let _serial = SERIAL.lock().await;
     let profile = Profile::builtin().expect("valid");
+    let key = key();
     let (mut link, running) =
-        tendon::mock::serve::connect(&"mock".parse().expect("address"), &profile).await.expect("connect");
+        tendon::mock::serve::connect(&"mock".parse().expect("address"), &profile, &key).await.expect("connect");
     assert!(running.is_some());
-    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    // Before the welcome nothing but a hello goes out: the message is not sent.
+    assert_eq!(link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent"), None);
+    link.connect(CONNECT).await.expect("welcomed");
+    assert!(link.session().is_some_and(|s| s != 0));
+    // The in-process pack simulates the profile the console was given: its
+    // welcome names the same limits.
+    let limits = tendon::link::limits::Limits::from_profile(&profile).digest();
+    assert_eq!(link.pack_limits(), Some(limits));
     assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
     let refused =
-        tendon::mock::serve::connect(&"serial:/nonexistent/tty@9600".parse().expect("address"), &profile).await;
+        tendon::mock::serve::connect(&"serial:/nonexistent/tty@9600".parse().expect("address"), &profile, &key).await;
     assert!(refused.err().is_some_and(|e| e.to_string().contains("cannot open serial:/nonexistent/tty@9600")));
 }
 
 #[cfg(unix)]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn serial_frames_split_across_reads_and_two_in_one_read_over_a_pty() {
-    use tendon::link::framing::encode_serial;
+    use tendon::link::framing::{SerialDecoder, encode_serial};
     use tendon::link::protocol::MotorReport;
-    use tokio::io::AsyncWriteExt;
+    use tendon::link::session::{Admitted, PackSession, PackView};
+    use tendon::link::stats::LinkStats;
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let _serial = SERIAL.lock().await;
+    let key = key();
+    let signer = tendon::link::auth::Signer::new(&key);
     let (console_end, mut pack_end) = tokio_serial::SerialStream::pair().expect("pty pair");
-    let mut link = Link::serial(console_end);
-    let telemetry = |sequence: u32, position: i32| {
+    let mut link = Link::serial(console_end, &key);
+
+    // The handshake by hand: the console's first send is a hello instead...
+    assert_eq!(link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent"), None);
+    let mut decoder = SerialDecoder::new();
+    let mut heard = Vec::new();
+    let mut chunk = [0u8; 512];
+    while heard.is_empty() {
+        let n = tokio::time::timeout(Duration::from_secs(2), pack_end.read(&mut chunk))
+            .await
+            .expect("the console's hello within 2 s")
+            .expect("read");
+        decoder.push(&chunk[..n], &signer, |f| heard.push(f));
+    }
+    let hello = heard.remove(0).expect("a valid frame");
+    assert_eq!(hello.session, 0, "a hello is outside any session");
+    // ...which a pack's session answers with a welcome echoing its nonce.
+    let mut session = PackSession::default();
+    let view = PackView { armed: false, quiet_after: 0.1, unauthenticated: false };
+    let Ok(Admitted::Hello { nonce }) = session.admit(hello, None, 0.0, view, &mut LinkStats::default()) else {
+        panic!("the hello was refused")
+    };
+    let limits = [7; 8];
+    let mut welcome = Vec::new();
+    encode_serial(&session.frame(Message::Welcome { nonce, limits }), &signer, &mut welcome);
+    pack_end.write_all(&welcome).await.expect("write");
+
+    let mut telemetry = |position: i32| {
         let mut motors = [MotorReport::default(); MOTORS];
         motors[0].position = position;
-        Frame {
-            sequence,
-            message: Message::Telemetry(Box::new(Telemetry {
-                time_us: 0,
-                last_setpoint: 0,
-                state: PackState::Idle,
-                spindle_rpm: 0,
-                motors,
-            })),
-        }
+        session.frame(Message::Telemetry(Box::new(Telemetry {
+            time_us: 0,
+            last_setpoint: 0,
+            state: PackState::Idle,
+            spindle_rpm: 0,
+            refused: 0,
+            motors,
+        })))
     };
     let mut first = Vec::new();
-    encode_serial(&telemetry(1, 11), &mut first);
+    encode_serial(&telemetry(11), &signer, &mut first);
     let mut two = Vec::new();
-    encode_serial(&telemetry(2, 22), &mut two);
-    encode_serial(&telemetry(3, 33), &mut two);
+    encode_serial(&telemetry(22), &signer, &mut two);
+    encode_serial(&telemetry(33), &signer, &mut two);
     // Half a frame, a pause long enough for the reader to take it, the rest; then two at once.
     let (head, tail) = first.split_at(first.len() / 2);
     pack_end.write_all(head).await.expect("write");
@@ -307,6 +364,12 @@ async fn serial_frames_split_across_reads_and_two_in_one_read_over_a_pty() {
     pack_end.write_all(tail).await.expect("write");
     pack_end.write_all(&two).await.expect("write");
     pack_end.flush().await.expect("flush");
+    match link.recv(Duration::from_secs(2)).await.expect("link") {
+        Some(Frame { message: Message::Welcome { limits: got, .. }, .. }) => assert_eq!(got, limits),
+        other => panic!("expected the welcome, got {other:?}"),
+    }
+    assert_eq!(link.session(), session.id());
+    assert_eq!(link.pack_limits(), Some(limits));
     let mut positions = Vec::new();
     while positions.len() < 3 {
         match link.recv(Duration::from_secs(2)).await.expect("link") {
@@ -316,96 +379,192 @@ async fn serial_frames_split_across_reads_and_two_in_one_read_over_a_pty() {
     }
     assert_eq!(positions, [11, 22, 33]);
     assert_eq!(link.stats.error_total(), 0);
+    assert_eq!((link.stats.sessions, link.stats.lost), (1, 0));
 }
 
-/// A pack restarted mid-session numbers its frames from 1 again. Within the
-/// resync gap those are refused as stale (they may be replays); after a silence
-/// longer than the gap (the console's link timeout, 250 ms by default) the next
-/// valid frame is taken and the filter restarts from it (docs/protocol.md,
-/// "Sequence numbers").
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_restarted_pack_is_heard_again_after_the_resync_gap() {
-    use tendon::link::protocol::encode;
-    use tendon::link::transport::Channel;
-    let _serial = SERIAL.lock().await;
-    let (console_end, pack_end) = Channel::pair();
-    let mut link = Link::channel(console_end);
-    let send = |pack: &mut Pack| {
+/// A pack at the far end of an in-process channel, driven by hand: it takes
+/// what the console sent when pumped, in real time (the console's clock), and
+/// sends only what the test delivers. Rebooting it is replacing `pack`.
+struct HandPack {
+    pack: Pack,
+    end: tendon::link::transport::Channel,
+    start: Instant,
+}
+
+impl HandPack {
+    fn now(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// Take every frame the console has sent; send back the replies (welcomes,
+    /// acknowledgements), which it returns.
+    fn pump(&mut self) -> Vec<Frame> {
+        let mut replies = Vec::new();
+        while let Ok(bytes) = self.end.rx.try_recv() {
+            let now = self.now();
+            replies.extend(self.pack.receive(&bytes, None, now));
+        }
+        self.pack.step(self.now());
+        for r in &replies {
+            let bytes = self.bytes(r);
+            self.end.tx.send(bytes).expect("the link's end is open");
+        }
+        replies
+    }
+
+    fn bytes(&self, frame: &Frame) -> Vec<u8> {
         let mut bytes = Vec::new();
-        encode(&pack.telemetry(), &mut bytes);
-        pack_end.tx.send(bytes).expect("the link's end is open");
-    };
-    let take = async |link: &mut Link| link.recv(Duration::from_millis(50)).await.expect("link open");
-
-    let mut first = pack();
-    for _ in 0..300 {
-        send(&mut first);
-    }
-    for expected in 1..=300 {
-        assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(expected));
+        tendon::link::protocol::encode(frame, self.pack.signer(), &mut bytes);
+        bytes
     }
 
-    // The pack reboots: its frames start at 1, below the 300 already taken.
-    let mut rebooted = pack();
-    for _ in 0..5 {
-        send(&mut rebooted);
+    /// The pack's telemetry for now, signed, not yet sent.
+    fn telemetry(&mut self) -> Vec<u8> {
+        self.pack.step(self.now());
+        let frame = self.pack.telemetry();
+        self.bytes(&frame)
     }
-    assert!(take(&mut link).await.is_none(), "taken within the gap");
-    assert_eq!(link.stats.stale, 5);
-    assert_eq!(link.stats.resyncs, 0);
 
-    // Silent for longer than the default gap of 250 ms.
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    send(&mut rebooted);
-    send(&mut rebooted);
-    assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(6));
-    assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(7));
-    assert_eq!(link.stats.resyncs, 1);
-    assert_eq!(link.stats.stale, 5);
-
-    // From then on the filter works from the new sequence: a replay of an old
-    // frame of the rebooted pack, within the gap, is refused.
-    let mut bytes = Vec::new();
-    encode(&Frame { sequence: 3, ..rebooted.telemetry() }, &mut bytes);
-    pack_end.tx.send(bytes).expect("open");
-    assert!(take(&mut link).await.is_none(), "a replay taken after the resync");
-    assert_eq!(link.stats.stale, 6);
-    assert_eq!(link.stats.resyncs, 1);
+    fn deliver(&self, bytes: Vec<u8>) {
+        self.end.tx.send(bytes).expect("the link's end is open");
+    }
 }
 
-/// The gap is the console's to set (it uses its link timeout). A plain outage of
-/// the same pack, whose sequence carries on, is no resync: its loss is counted.
+/// The console's next frame from the pack, if one comes within 50 ms.
+async fn take(link: &mut Link) -> Option<Frame> {
+    link.recv(Duration::from_millis(50)).await.expect("link open")
+}
+
+fn refused(stats: &tendon::link::stats::LinkStats, name: &str) -> u64 {
+    stats.errors.get(name).copied().unwrap_or(0)
+}
+
+/// A pack restarted mid-session has forgotten the session: it refuses the
+/// console's frames as another session's and sends nothing. After a silence
+/// longer than its gap (its link timeout; 100 ms here) the console says hello
+/// again beside its frames, the rebooted pack welcomes it into a new session,
+/// and from then on the old session's frames mean nothing (docs/protocol.md,
+/// "Sessions").
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_resync_gap_is_settable_and_an_outage_is_not_a_resync() {
-    use tendon::link::protocol::encode;
+async fn a_restarted_pack_is_heard_again_after_the_silence_gap_in_a_new_session() {
     use tendon::link::transport::Channel;
     let _serial = SERIAL.lock().await;
+    let key = key();
     let (console_end, pack_end) = Channel::pair();
-    let mut link = Link::channel(console_end);
+    let mut link = Link::channel(console_end, &key);
     link.set_resync_after(Duration::from_millis(100));
-    let send_as = |frame: Frame| {
-        let mut bytes = Vec::new();
-        encode(&frame, &mut bytes);
-        pack_end.tx.send(bytes).expect("open");
-    };
-    let mut p = pack();
-    let telemetry = p.telemetry();
-    let at = |sequence: u32| Frame { sequence, ..telemetry.clone() };
-    let take = async |link: &mut Link| link.recv(Duration::from_millis(20)).await.expect("link open");
+    let mut hand = HandPack { pack: pack().with_key(&key), end: pack_end, start: Instant::now() };
 
-    send_as(at(100));
-    assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(100));
-    tokio::time::sleep(Duration::from_millis(150)).await;
-    // The same pack after an outage: newer, taken, its gap counted as lost.
-    send_as(at(110));
-    assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(110));
-    assert_eq!((link.stats.lost, link.stats.resyncs), (9, 0));
-    // Within the gap, an old frame is stale.
-    send_as(at(2));
+    assert_eq!(link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent"), None, "a hello first");
+    assert!(matches!(hand.pump().as_slice(), [Frame { message: Message::Welcome { .. }, .. }]));
+    assert!(matches!(take(&mut link).await, Some(Frame { message: Message::Welcome { .. }, .. })));
+    let first = link.session().expect("a session");
+    for _ in 0..100 {
+        let bytes = hand.telemetry();
+        hand.deliver(bytes);
+        assert!(matches!(take(&mut link).await, Some(Frame { message: Message::Telemetry(_), .. })));
+    }
+    // A frame of the first session, on its way when the pack went down.
+    let late = hand.telemetry();
+
+    // The pack reboots.
+    hand.pack = pack().with_key(&key);
+    // Within the gap the console goes on in its session, without a hello; the
+    // rebooted pack refuses that and, knowing no console, sends nothing.
+    assert!(link.send(Message::Heartbeat { time_us: 1 }).await.expect("sent").is_some());
+    assert!(hand.pump().is_empty());
+    assert_eq!(refused(&hand.pack.stats, "OtherSession"), 1);
+    assert_eq!((hand.pack.stats.sessions, hand.pack.peer()), (0, None));
     assert!(take(&mut link).await.is_none());
+
+    // Silent for longer than the gap: a hello goes out beside the session's frame.
     tokio::time::sleep(Duration::from_millis(150)).await;
-    // After the (shorter) gap it starts the sequence afresh.
-    send_as(at(2));
-    assert_eq!(take(&mut link).await.map(|f| f.sequence), Some(2));
-    assert_eq!((link.stats.stale, link.stats.resyncs), (1, 1));
+    assert!(link.send(Message::Heartbeat { time_us: 2 }).await.expect("sent").is_some());
+    assert!(matches!(hand.pump().as_slice(), [Frame { message: Message::Welcome { .. }, .. }]));
+    assert_eq!(refused(&hand.pack.stats, "OtherSession"), 2, "the old session's heartbeat");
+    assert!(matches!(take(&mut link).await, Some(Frame { message: Message::Welcome { .. }, .. })));
+    let second = link.session().expect("a session");
+    assert_ne!(second, first);
+    assert_eq!(link.stats.sessions, 2);
+    assert_eq!(hand.pack.stats.sessions, 1);
+
+    // The first session's frame, arriving now, is refused as another session's.
+    hand.deliver(late);
+    assert!(take(&mut link).await.is_none());
+    assert_eq!(refused(&link.stats, "OtherSession"), 1);
+    // The new session's are taken, both ways, numbered afresh.
+    let bytes = hand.telemetry();
+    hand.deliver(bytes);
+    assert!(
+        matches!(take(&mut link).await, Some(Frame { session, message: Message::Telemetry(_), .. }) if session == second)
+    );
+    let received = hand.pack.stats.received;
+    assert_eq!(link.send(Message::Heartbeat { time_us: 3 }).await.expect("sent"), Some(1));
+    assert!(hand.pump().is_empty());
+    assert_eq!(hand.pack.stats.received, received + 1, "taken by the rebooted pack");
+    assert_eq!((hand.pack.stats.stale, refused(&hand.pack.stats, "OtherSession")), (0, 2));
+    assert_eq!((link.stats.stale, link.stats.lost), (0, 0));
+}
+
+/// An outage of the same pack is no restart: its sequence carries on in the
+/// session, and what it sent meanwhile is counted lost. Quiet, the console
+/// just takes the next frame; sending past its gap, it says hello, which an
+/// armed pack refuses, and the session goes on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_outage_within_the_session_counts_its_loss_and_needs_no_new_session() {
+    use tendon::link::transport::Channel;
+    let _serial = SERIAL.lock().await;
+    let key = key();
+    let (console_end, pack_end) = Channel::pair();
+    let mut link = Link::channel(console_end, &key);
+    link.set_resync_after(Duration::from_millis(100));
+    let mut hand = HandPack { pack: pack().with_key(&key), end: pack_end, start: Instant::now() };
+    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    hand.pump();
+    assert!(matches!(take(&mut link).await, Some(Frame { message: Message::Welcome { .. }, .. })));
+    let session = link.session().expect("a session");
+    for _ in 0..2 {
+        let bytes = hand.telemetry();
+        hand.deliver(bytes);
+        assert!(take(&mut link).await.is_some());
+    }
+
+    // Nine frames lost, and a silence longer than the gap with nothing sent.
+    for _ in 0..9 {
+        hand.telemetry();
+    }
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    let bytes = hand.telemetry();
+    hand.deliver(bytes);
+    assert!(matches!(take(&mut link).await, Some(Frame { message: Message::Telemetry(_), .. })));
+    assert_eq!(link.stats.lost, 9);
+    assert_eq!((link.session(), link.stats.sessions), (Some(session), 1));
+
+    // Armed, the console feeding the watchdog every 5 ms while the pack's frames
+    // are lost, for longer than the gap.
+    link.send(Message::command(Command::Enable, 0)).await.expect("sent");
+    hand.pump();
+    assert!(matches!(take(&mut link).await, Some(Frame { message: Message::Ack { reply: Reply::Accepted, .. }, .. })));
+    assert_eq!(hand.pack.state, PackState::Armed);
+    let (mut dropped, outage) = (0, Instant::now());
+    while outage.elapsed() < Duration::from_millis(200) {
+        link.send(Message::Heartbeat { time_us: 4 }).await.expect("sent");
+        hand.pump();
+        hand.telemetry();
+        dropped += 1;
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    // The console said hello past its gap; the armed pack refused it, and stayed in the session.
+    assert!(refused(&hand.pack.stats, "HelloRefused") >= 1, "{:?}", hand.pack.stats);
+    assert_eq!(hand.pack.stats.sessions, 1);
+    assert_eq!(hand.pack.state, PackState::Armed);
+    let bytes = hand.telemetry();
+    hand.deliver(bytes);
+    assert!(
+        matches!(take(&mut link).await, Some(Frame { message: Message::Telemetry(t), .. }) if t.state == PackState::Armed)
+    );
+    assert_eq!(link.stats.lost, 9 + dropped);
+    assert_eq!((link.session(), link.stats.sessions), (Some(session), 1));
+    assert_eq!((link.stats.error_total(), hand.pack.stats.stale), (0, 0));
+    assert_eq!(refused(&hand.pack.stats, "OtherSession"), 0);
 }

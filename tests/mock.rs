@@ -2,26 +2,39 @@
 //! like a closed-loop axis, obeys its state machine, stops on its watchdog, and
 //! shows injected faults until they are gone and cleared.
 
+use tendon::link::auth::Signer;
 use tendon::link::framing::{SerialDecoder, encode_serial};
+use tendon::link::limits::Limits;
 use tendon::link::protocol::{
     Command, Frame, MOTION_ENABLED, MOTORS, Message, MotorState, PackState, Reply, Setpoint, Telemetry, encode, errors,
 };
+use tendon::link::session::ConsoleSession;
 use tendon::mock::{Pack, PackConfig};
-use tendon::profile::Profile;
+use tendon::profile::{BUILTIN_TEXT, Profile};
 
+/// A console without a wire: its session with the pack starts (hello,
+/// welcome) at its first frame.
+#[derive(Default)]
 struct Console {
-    sequence: u32,
+    session: ConsoleSession,
 }
 
 impl Console {
+    fn open(&mut self, pack: &mut Pack, now: f64) {
+        if self.session.id().is_none() {
+            assert!(pack.welcome(&mut self.session, None, now), "the pack welcomes the console");
+        }
+    }
+
+    /// The next frame of the session (open it first).
     fn frame(&mut self, message: Message) -> Frame {
-        self.sequence += 1;
-        Frame { sequence: self.sequence, message }
+        self.session.frame(message).expect("a session")
     }
 
     fn command(&mut self, pack: &mut Pack, command: Command, argument: u16, now: f64) -> Reply {
+        self.open(pack, now);
         let frame = self.frame(Message::command(command, argument));
-        match pack.handle(frame, now).map(|f| f.message) {
+        match pack.handle(frame, None, now).map(|f| f.message) {
             Some(Message::Ack { reply, .. }) => reply,
             other => panic!("no acknowledgement: {other:?}"),
         }
@@ -29,8 +42,9 @@ impl Console {
 
     fn setpoint(&mut self, pack: &mut Pack, positions: [i32; MOTORS], rpm: u16, now: f64) {
         let s = Setpoint { time_us: (now * 1e6) as u64, positions, spindle_rpm: rpm, flags: MOTION_ENABLED };
+        self.open(pack, now);
         let frame = self.frame(Message::Setpoint(s));
-        assert!(pack.handle(frame, now).is_none());
+        assert!(pack.handle(frame, None, now).is_none());
     }
 }
 
@@ -60,7 +74,7 @@ fn drive(pack: &mut Pack, console: &mut Console, positions: [i32; MOTORS], from:
 #[test]
 fn an_enabled_axis_follows_its_setpoint_within_its_limits() {
     let mut pack = pack();
-    let mut console = Console { sequence: 0 };
+    let mut console = Console::default();
     assert_eq!(console.command(&mut pack, Command::Enable, 0, 0.0), Reply::Accepted);
     assert_eq!(pack.state, PackState::Armed);
     let max_speed = pack.axes[0].model.max_speed;
@@ -89,7 +103,7 @@ fn an_enabled_axis_follows_its_setpoint_within_its_limits() {
 #[test]
 fn a_setpoint_outside_travel_is_not_applied_and_is_flagged() {
     let mut pack = pack();
-    let mut console = Console { sequence: 0 };
+    let mut console = Console::default();
     console.command(&mut pack, Command::Enable, 0, 0.0);
     let beyond = pack.axes[3].model.travel[1] + 1;
     let mut goal = [0; MOTORS];
@@ -104,7 +118,7 @@ fn a_setpoint_outside_travel_is_not_applied_and_is_flagged() {
 #[test]
 fn the_watchdog_stops_the_pack_100_ms_after_the_last_setpoint() {
     let mut pack = pack();
-    let mut console = Console { sequence: 0 };
+    let mut console = Console::default();
     console.command(&mut pack, Command::Enable, 0, 0.0);
     let mut goal = [0; MOTORS];
     goal[0] = pack.axes[0].model.travel[1];
@@ -117,11 +131,19 @@ fn the_watchdog_stops_the_pack_100_ms_after_the_last_setpoint() {
     }
     let after = t - silent_from;
     assert!((0.08..=0.12).contains(&after), "stopped {after} s after the last setpoint");
-    // It brakes to rest and ends in fault with the watchdog bit on every motor.
+    // It quick-stops: brakes to rest at its acceleration limit, which from
+    // speed v takes v / a, and ends in fault with the watchdog bit on every motor.
+    let braking = telemetry(&mut pack);
+    assert_eq!((braking.state, braking.motors[0].state), (PackState::Stopping, MotorState::QuickStop));
+    let (v, a) = (f64::from(braking.motors[0].velocity.abs()), pack.axes[0].model.max_accel);
+    assert!(v > 0.5 * pack.axes[0].model.max_speed, "motor 1 at {v} counts/s when the watchdog fired");
+    let braking_from = t;
     while pack.state == PackState::Stopping && t < silent_from + 2.0 {
         t += 0.001;
         pack.step(t);
     }
+    let braked = t - braking_from;
+    assert!(braked >= 0.9 * v / a, "at rest {braked} s after braking from {v} counts/s at {a} counts/s^2");
     let stopped = telemetry(&mut pack);
     assert_eq!(stopped.state, PackState::Fault);
     assert!(stopped.motors.iter().all(|m| m.errors & errors::WATCHDOG != 0));
@@ -140,7 +162,7 @@ fn the_watchdog_stops_the_pack_100_ms_after_the_last_setpoint() {
 #[test]
 fn an_injected_fault_shows_and_clears_only_when_its_cause_is_gone() {
     let mut pack = pack();
-    let mut console = Console { sequence: 0 };
+    let mut console = Console::default();
     console.command(&mut pack, Command::Enable, 0, 0.0);
     let mut t = drive(&mut pack, &mut console, [0; MOTORS], 0.0, 0.05);
     pack.inject(4, errors::OVER_TEMPERATURE);
@@ -161,7 +183,7 @@ fn an_injected_fault_shows_and_clears_only_when_its_cause_is_gone() {
 #[test]
 fn a_stuck_encoder_is_an_encoder_fault() {
     let mut pack = pack();
-    let mut console = Console { sequence: 0 };
+    let mut console = Console::default();
     console.command(&mut pack, Command::Enable, 0, 0.0);
     pack.stick_encoder(7);
     drive(&mut pack, &mut console, [0; MOTORS], 0.0, 0.1);
@@ -173,7 +195,7 @@ fn a_stuck_encoder_is_an_encoder_fault() {
 #[test]
 fn commands_follow_the_state_machine() {
     let mut pack = pack();
-    let mut c = Console { sequence: 0 };
+    let mut c = Console::default();
     assert_eq!(c.command(&mut pack, Command::SetWatchdog, 5, 0.0), Reply::ArgumentOutOfRange);
     assert_eq!(c.command(&mut pack, Command::SetWatchdog, 250, 0.0), Reply::Accepted);
     assert_eq!(pack.watchdog(), 0.25);
@@ -189,7 +211,7 @@ fn commands_follow_the_state_machine() {
 #[test]
 fn the_spindle_ramps_and_the_gripper_stops_at_its_object() {
     let mut pack = pack();
-    let mut c = Console { sequence: 0 };
+    let mut c = Console::default();
     c.command(&mut pack, Command::Enable, 0, 0.0);
     let gripper = pack.axes[18].model;
     let contact = gripper.contact.expect("motor 19 is the gripper");
@@ -212,47 +234,54 @@ fn the_spindle_ramps_and_the_gripper_stops_at_its_object() {
 #[test]
 fn stale_and_broken_frames_are_counted_and_ignored() {
     let mut pack = pack();
-    let mut c = Console { sequence: 10 };
+    let mut c = Console::default();
     c.command(&mut pack, Command::Enable, 0, 0.0);
     let mut goal = [0; MOTORS];
     goal[0] = 500;
     // A replayed old frame is refused.
-    let old = Frame {
-        sequence: 3,
-        message: Message::Setpoint(Setpoint { time_us: 0, positions: goal, spindle_rpm: 0, flags: MOTION_ENABLED }),
-    };
-    assert!(pack.handle(old, 0.001).is_none());
+    let setpoint = Setpoint { time_us: 0, positions: goal, spindle_rpm: 0, flags: MOTION_ENABLED };
+    let old = c.frame(Message::Setpoint(setpoint));
+    assert!(pack.handle(c.frame(Message::Heartbeat { time_us: 0 }), None, 0.001).is_none());
+    assert!(pack.handle(old, None, 0.001).is_none());
     assert_eq!(pack.stats.stale, 1);
     // Broken bytes are counted by kind.
+    let signer = Signer::unauthenticated();
     let mut bytes = Vec::new();
-    encode(&c.frame(Message::Heartbeat { time_us: 0 }), &mut bytes);
-    bytes[12] ^= 1;
-    assert!(pack.receive(&bytes, 0.002).is_none());
-    assert!(pack.receive(&[1, 2, 3], 0.002).is_none());
+    encode(&c.frame(Message::Heartbeat { time_us: 0 }), &signer, &mut bytes);
+    bytes[22] ^= 1;
+    assert!(pack.receive(&bytes, None, 0.002).is_none());
+    assert!(pack.receive(&[1, 2, 3], None, 0.002).is_none());
     assert_eq!(pack.stats.errors.get("BadCrc"), Some(&1));
     assert_eq!(pack.stats.errors.get("Truncated"), Some(&1));
     // Over serial the same frames arrive through the same codec.
     let mut stream = Vec::new();
-    encode_serial(&c.frame(Message::Heartbeat { time_us: 1 }), &mut stream);
+    encode_serial(&c.frame(Message::Heartbeat { time_us: 1 }), &signer, &mut stream);
     let mut decoded = Vec::new();
-    SerialDecoder::new().push(&stream, |f| decoded.push(f));
+    SerialDecoder::new().push(&stream, &signer, |f| decoded.push(f));
     let frame = decoded.pop().expect("one frame").expect("valid");
-    assert!(pack.handle(frame, 0.003).is_none());
+    assert!(pack.handle(frame, None, 0.003).is_none());
     assert_eq!(pack.state, PackState::Armed);
 }
 
 #[test]
 fn an_unknown_command_is_refused_with_an_acknowledgement() {
     let mut pack = pack();
-    let frame = Frame { sequence: 1, message: Message::Command { code: 99, argument: 0 } };
-    let reply = pack.handle(frame, 0.0).map(|f| f.message);
+    let mut c = Console::default();
+    c.open(&mut pack, 0.0);
+    let frame = c.frame(Message::Command { code: 99, argument: 0 });
+    let reply = pack.handle(frame, None, 0.0).map(|f| f.message);
     assert_eq!(reply, Some(Message::Ack { sequence: 1, command: 99, reply: Reply::UnknownCommand }));
+    // The undefined code was taken: its sequence is used up.
+    let replayed =
+        Frame { session: c.session.id().unwrap_or(0), sequence: 1, message: Message::Heartbeat { time_us: 0 } };
+    assert!(pack.handle(replayed, None, 0.001).is_none());
+    assert_eq!(pack.stats.stale, 1);
 }
 
 #[test]
 fn only_setpoints_and_heartbeats_feed_the_watchdog() {
     let mut pack = pack();
-    let mut c = Console { sequence: 0 };
+    let mut c = Console::default();
     c.command(&mut pack, Command::Enable, 0, 0.0);
     let mut t = 0.0;
     // Commands alone, every 20 ms, do not keep the pack armed.
@@ -268,7 +297,7 @@ fn only_setpoints_and_heartbeats_feed_the_watchdog() {
 #[test]
 fn a_setpoint_without_the_motion_bit_brakes_to_a_hold() {
     let mut pack = pack();
-    let mut c = Console { sequence: 0 };
+    let mut c = Console::default();
     c.command(&mut pack, Command::Enable, 0, 0.0);
     let mut goal = [0; MOTORS];
     goal[0] = pack.axes[0].model.travel[1];
@@ -281,7 +310,7 @@ fn a_setpoint_without_the_motion_bit_brakes_to_a_hold() {
     for _ in 0..500 {
         t += 0.001;
         let frame = c.frame(Message::Setpoint(hold));
-        pack.handle(frame, t);
+        pack.handle(frame, None, t);
         pack.step(t);
     }
     let held = telemetry(&mut pack).motors[0];
@@ -302,9 +331,35 @@ fn a_setpoint_without_the_motion_bit_brakes_to_a_hold() {
 #[test]
 fn the_packs_own_messages_sent_back_do_not_move_its_sequence() {
     let mut pack = pack();
-    let fake = Frame { sequence: 1_000_000, message: Message::Ack { sequence: 0, command: 1, reply: Reply::Accepted } };
-    assert!(pack.handle(fake, 0.0).is_none());
-    let mut c = Console { sequence: 4 };
+    let mut c = Console::default();
+    c.open(&mut pack, 0.0);
+    let session = c.session.id().unwrap_or(0);
+    let fake = Frame {
+        session,
+        sequence: 1_000_000,
+        message: Message::Ack { sequence: 0, command: 1, reply: Reply::Accepted },
+    };
+    assert!(pack.handle(fake, None, 0.0).is_none());
     assert_eq!(c.command(&mut pack, Command::Enable, 0, 0.001), Reply::Accepted);
-    assert_eq!(pack.stats.errors.get("UnknownType"), Some(&1));
+    assert_eq!(pack.stats.errors.get("WrongDirection"), Some(&1));
+}
+
+/// The welcome names the digest of the limits of the profile the pack was
+/// given, so that a console with another profile can tell (docs/protocol.md,
+/// "Limits digest"); the mock's drives' own headroom is no part of it.
+#[test]
+fn the_welcome_names_the_limits_of_the_packs_profile() {
+    let profile = Profile::builtin().expect("valid");
+    let welcomed = |profile: &Profile| {
+        let mut pack = Pack::new(PackConfig::from_profile(profile));
+        let mut console = ConsoleSession::default();
+        assert!(pack.welcome(&mut console, None, 0.0), "welcomed");
+        console.limits.expect("a digest")
+    };
+    assert_eq!(welcomed(&profile), Limits::from_profile(&profile).digest());
+    let line = "{ id = 4, drum_radius_mm = 10.0, counts_per_rev = 16384, direction = 1, travel_mm = [-65.0, 65.0], speed_mm_s = 25.0,";
+    assert!(BUILTIN_TEXT.contains(line));
+    let slower = BUILTIN_TEXT.replace(line, &line.replace("speed_mm_s = 25.0", "speed_mm_s = 24.0"));
+    let other = Profile::from_toml(&slower, "slower.toml").expect("valid");
+    assert_ne!(welcomed(&other), welcomed(&profile));
 }

@@ -61,8 +61,13 @@ async fn a_recorded_session_reports_its_cut_its_fault_and_its_refusal() {
     let recording = tendon::record::read::read(&file).expect("readable");
     let setpoints = recording.records.iter().filter(|(_, r)| matches!(r, Record::Setpoint(_))).count() as u64;
     assert_eq!(setpoints, r.setpoints);
-    // ... and every other frame sent was a command: enable, and quitting's quick-stop.
-    assert_eq!(r.link_stats.sent, setpoints + 2, "{:?}", r.link_stats);
+    // ... and every other frame sent was a command (enable, and quitting's
+    // quick-stop) or the hello before the pack's welcome, which goes out
+    // instead of the first setpoint (again every 50 ms until welcomed: more
+    // than one only on a machine too busy to answer within that).
+    assert_eq!(r.link_stats.sessions, 1, "{:?}", r.link_stats);
+    let hellos = r.link_stats.sent - setpoints - 2;
+    assert!((1..=3).contains(&hellos), "{hellos} hellos: {:?}", r.link_stats);
     assert!(r.text().contains("planned against measured tip"));
     assert!(r.link_stats.round_trip_ms.is_some_and(|ms| ms < 20.0), "{:?}", r.link_stats.round_trip_ms);
 
@@ -88,7 +93,7 @@ async fn a_recorded_session_reports_its_cut_its_fault_and_its_refusal() {
     assert_eq!(console.pack.map(|t| t.state), Some(PackState::Fault));
     assert!(console.log.iter().any(|(_, m)| m == "operator pressed shift-a (arm)"), "{:?}", console.log);
     assert!(console.log.iter().any(|(_, m)| m.contains("a sequence is running")));
-    assert_eq!(console.link.stats.sent, setpoints + 2);
+    assert_eq!(console.link.stats.sent, setpoints + 2 + hellos);
     let _ = std::fs::remove_file(file);
 }
 

@@ -86,7 +86,9 @@ async fn a_soak_of_jogs_and_cuts_at_500_hz() {
     let grown = after.saturating_sub(before);
     assert!(grown < 16 << 20, "memory grew {} MiB", grown >> 20);
     // Every setpoint is in the recording: all frames sent but the two commands
-    // (arm, and quitting's quick-stop) and any re-arms.
+    // (arm, and quitting's quick-stop), any re-arms, and the hello before the
+    // pack's welcome (sent instead of the first setpoint; again after 50 ms
+    // should it or its welcome be among the 1% lost).
     let view = recorder.view();
     assert_eq!(view.dropped, 0, "{view:?}");
     let recording = tendon::record::read::read(&file).expect("readable");
@@ -106,7 +108,8 @@ async fn a_soak_of_jogs_and_cuts_at_500_hz() {
             _ => None,
         })
         .expect("the final link count");
-    assert_eq!(setpoints + actions, sent, "{setpoints} setpoints, {actions} commands, {sent} sent");
+    let hellos = sent - setpoints - actions;
+    assert!((1..=3).contains(&hellos), "{setpoints} setpoints, {actions} commands, {sent} sent");
     let expected = seconds * 500.0;
     assert!(setpoints as f64 > 0.9 * expected, "{setpoints} setpoints in {seconds} s at 500 Hz");
     let _ = std::fs::remove_file(file);

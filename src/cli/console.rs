@@ -3,6 +3,7 @@
 use crate::console::keymap::Keymap;
 use crate::console::run::{Options, run as run_console};
 use crate::console::view::Theme;
+use crate::link::line::Lowered;
 use crate::link::transport::Address;
 use crate::profile::Profile;
 use anyhow::Context;
@@ -37,9 +38,14 @@ pub struct ConsoleArgs {
     /// No colours (also when the NO_COLOR environment variable is set).
     #[arg(long)]
     pub no_color: bool,
-    /// Setpoints per second.
+    /// Setpoints per second. On a serial line, at most what 80 % of the line
+    /// carries (567 at 921600 baud): a higher rate is lowered, and said.
     #[arg(long, value_name = "HZ", default_value_t = 1000.0)]
     pub rate: f64,
+    /// The link's key (from `tendon keygen`); the pack must have the same.
+    /// Without one only a pack on this machine or a serial line is allowed.
+    #[arg(long, value_name = "FILE")]
+    pub key: Option<PathBuf>,
     /// Milliseconds without telemetry before the link counts as lost.
     #[arg(long, value_name = "MS", default_value_t = 250)]
     pub timeout_ms: u64,
@@ -65,6 +71,19 @@ fn refuse_existing_recording(path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The setpoint rate on `address`. A serial line carries only so many
+/// setpoints: a higher rate is lowered (and the note says so), and a line too
+/// slow for the pack's telemetry is refused, before the terminal is taken
+/// over. UDP and the in-process mock keep the rate asked for.
+fn setpoint_rate(address: &Address, asked: f64) -> anyhow::Result<(f64, Option<Lowered>)> {
+    match address {
+        Address::Serial { baud, .. } => {
+            crate::link::line::setpoint_rate(*baud, asked).map_err(|e| anyhow::anyhow!("--link {address}: {e}"))
+        }
+        Address::Udp(_) | Address::Mock => Ok((asked, None)),
+    }
+}
+
 /// Check everything the console reads before the terminal is taken over, so
 /// that a mistake prints as a plain message.
 pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
@@ -73,9 +92,15 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
     if !(args.rate.is_finite() && (10.0..=2000.0).contains(&args.rate)) {
         anyhow::bail!("--rate {}: give a setpoint rate from 10 to 2000 per second", args.rate);
     }
+    let (rate_hz, lowered) = setpoint_rate(&address, args.rate)?;
     if !(20..=10_000).contains(&args.timeout_ms) {
         anyhow::bail!("--timeout-ms {}: give a link timeout from 20 to 10000 ms", args.timeout_ms);
     }
+    let udp = match &address {
+        Address::Udp(host) => Some(host.as_str()),
+        _ => None,
+    };
+    let key = super::keys::link_key(args.key.as_deref(), udp, "--link")?;
     // The recording keeps the profile's text, whole: the very text validated.
     let (profile, profile_text) = Profile::load_or_builtin_with_text(args.profile.as_deref())?;
     let record = if args.no_record { None } else { args.record.clone().or_else(crate::record::default_path) };
@@ -102,11 +127,44 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
         keymap,
         theme: Theme::from_env(args.no_color),
         log_path: log.map(Path::to_path_buf),
-        rate_hz: args.rate,
+        rate_hz,
+        lowered,
         link_timeout: Duration::from_millis(args.timeout_ms),
         sequence: args.path.clone(),
         record,
         profile_text,
+        key,
     })?;
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::setpoint_rate;
+    use crate::link::transport::Address;
+
+    fn address(text: &str) -> Address {
+        text.parse().unwrap_or_else(|e| panic!("{text}: {e}"))
+    }
+
+    #[test]
+    fn a_serial_line_lowers_the_rate_and_udp_and_the_mock_keep_it() {
+        // 0.8 x 921600 / 10 / 130 = 567.1 setpoints a second.
+        let (rate, lowered) = setpoint_rate(&address("serial:/dev/ttyUSB0@921600"), 1000.0).expect("fits");
+        assert_eq!((rate, lowered.map(|l| (l.rate, l.asked))), (567.0, Some((567, 1000.0))));
+        assert!(matches!(setpoint_rate(&address("serial:/dev/ttyUSB0@921600"), 500.0), Ok((500.0, None))));
+        assert!(matches!(setpoint_rate(&address("udp://127.0.0.1:9000"), 2000.0), Ok((2000.0, None))));
+        assert!(matches!(setpoint_rate(&address("mock"), 1000.0), Ok((1000.0, None))));
+    }
+
+    #[test]
+    fn a_line_too_slow_for_telemetry_is_refused_naming_the_baud_to_use() {
+        let refused = setpoint_rate(&address("serial:/dev/ttyUSB0@115200"), 1000.0).unwrap_err().to_string();
+        assert!(
+            refused.starts_with("--link serial:/dev/ttyUSB0@115200: serial at 115200 baud is too slow"),
+            "{refused}"
+        );
+        assert!(refused.contains("every 10 ms") && refused.contains("463750 baud or more"), "{refused}");
+        assert!(refused.contains("500000 baud or faster"), "{refused}");
+    }
 }

@@ -20,7 +20,9 @@ pub struct MockArgs {
     /// Serve on this serial device.
     #[arg(long, value_name = "PATH", conflicts_with = "pty")]
     pub serial: Option<String>,
-    /// Baud rate for --serial.
+    /// Baud rate of --serial or --pty (8N1): the pack sends telemetry as often
+    /// as 80 % of the line allows (every 6 ms at 921600). A pseudo-terminal
+    /// enforces no rate; the pack keeps to this one regardless.
     #[arg(long, default_value_t = 921_600)]
     pub baud: u32,
     /// Open a pseudo-terminal pair and print the device the console should open.
@@ -43,6 +45,11 @@ pub struct MockArgs {
     /// Robot profile (TOML); default: the built-in profiles/ma2023.toml.
     #[arg(long, value_name = "FILE")]
     pub profile: Option<PathBuf>,
+    /// The link's key (from `tendon keygen`); the console must have the same.
+    /// Without one the pack listens on this machine only and refuses frames
+    /// from anywhere else.
+    #[arg(long, value_name = "FILE")]
+    pub key: Option<PathBuf>,
 }
 
 /// Print a line; a closed stdout (a pipe whose reader went away) is no reason
@@ -94,6 +101,7 @@ fn fraction(name: &str, value: f64) -> anyhow::Result<f64> {
 
 pub fn run(args: &MockArgs) -> anyhow::Result<ExitCode> {
     let profile = Profile::load_or_builtin(args.profile.as_deref())?;
+    let key = super::keys::link_key(args.key.as_deref(), args.udp.as_deref(), "--udp")?;
     let faults: Vec<(usize, u16, f64)> = args.fault.iter().map(|f| parse_fault(f)).collect::<Result<_, _>>()?;
     let impairments = Impairments {
         drop: fraction("drop", args.drop)?,
@@ -101,6 +109,9 @@ pub fn run(args: &MockArgs) -> anyhow::Result<ExitCode> {
         delay: Duration::from_millis(args.delay_ms),
         seed: 0x7E4D_0A11,
     };
+    if args.serial.is_some() || args.pty {
+        crate::link::line::check(args.baud).map_err(|e| anyhow!("--baud {}: {e}", args.baud))?;
+    }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -118,7 +129,7 @@ pub fn run(args: &MockArgs) -> anyhow::Result<ExitCode> {
                 .open_native_async()
                 .with_context(|| format!("cannot open serial device {path}"))?;
             say!("mock pack on serial:{path}@{}", args.baud);
-            PackWire::Serial(stream)
+            PackWire::SerialAt { stream, baud: args.baud }
         } else if args.pty {
             let (pack_end, console_end) =
                 tokio_serial::SerialStream::pair().context("cannot open a pseudo-terminal pair")?;
@@ -126,11 +137,21 @@ pub fn run(args: &MockArgs) -> anyhow::Result<ExitCode> {
             say!("mock pack on a pseudo-terminal: start the console with --link serial:{name}@{}", args.baud);
             // The console end must stay open for the pair to live.
             std::mem::forget(console_end);
-            PackWire::Serial(pack_end)
+            PackWire::SerialAt { stream: pack_end, baud: args.baud }
         } else {
             bail!("say where to serve: --udp HOST:PORT, --serial PATH or --pty");
         };
-        let running = spawn(Pack::new(PackConfig::from_profile(&profile)), wire, impairments);
+        if let PackWire::SerialAt { baud, .. } = &wire {
+            say!(
+                "telemetry every {} ms: what {} % of the line carries at {baud} baud",
+                crate::link::line::telemetry_period_ms(*baud),
+                crate::link::line::SHARE_PERCENT
+            );
+        }
+        if key.is_unauthenticated() {
+            say!("no --key: the link is unauthenticated (frames from this machine only)");
+        }
+        let running = spawn(Pack::new(PackConfig::from_profile(&profile)).with_key(&key), wire, impairments);
         for (motor, bits, at) in faults {
             let pack = running.pack.clone();
             tokio::spawn(async move {

@@ -8,6 +8,7 @@ mod check;
 mod console;
 mod fk;
 mod ik;
+mod keys;
 mod mock;
 mod plan;
 mod recording;
@@ -46,6 +47,9 @@ pub enum Command {
     /// Inverse kinematics of one arm: the shape that puts its tool on a target,
     /// solved incrementally from a start shape. Exit code 3: not reached.
     Ik(ik::IkArgs),
+    /// Write a new random key for the link (give the same file to the pack and
+    /// the console with --key).
+    Keygen(keys::KeygenArgs),
     /// Run the simulated actuation pack on UDP, a serial line or a pseudo-terminal,
     /// with optional loss, delay, corruption and motor faults. Ctrl-C stops it.
     Mock(mock::MockArgs),
@@ -86,6 +90,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Console(args)) => console::run(&args, log.as_deref()),
         Some(Command::Fk(args)) => fk::run(&args),
         Some(Command::Ik(args)) => ik::run(&args),
+        Some(Command::Keygen(args)) => keys::keygen(&args),
         Some(Command::Mock(args)) => mock::run(&args),
         Some(Command::Check(args)) => Ok(check::run(&args)),
         Some(Command::Plan(args)) => plan::run(&args),

@@ -61,6 +61,8 @@ impl Replay {
             ),
         };
         let mut console = Console::new(profile);
+        // A replay from the first record: the console sends nothing, and knows it.
+        console.banner = Some("REPLAY".into());
         if let Some(why) = fallback {
             console.say(why);
         }
@@ -130,7 +132,7 @@ impl Replay {
                     stats.received = l.received;
                     stats.lost = l.lost;
                     stats.stale = l.stale;
-                    stats.resyncs = l.resyncs;
+                    stats.sessions = l.sessions;
                     stats.errors = l.errors.clone();
                     stats.round_trip_mean = l.round_trip_ms.map(|m| m * 1e-3);
                     match l.event.as_str() {
@@ -206,7 +208,14 @@ fn telemetry(t: &TelemetryRecord) -> Telemetry {
             _ => MotorState::Disabled,
         };
     }
-    Telemetry { time_us: t.time_us, last_setpoint: t.last_setpoint, state, spindle_rpm: t.spindle_rpm, motors }
+    Telemetry {
+        time_us: t.time_us,
+        last_setpoint: t.last_setpoint,
+        state,
+        spindle_rpm: t.spindle_rpm,
+        refused: t.refused,
+        motors,
+    }
 }
 
 /// Replay `recording` in the terminal until the operator quits.

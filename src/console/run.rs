@@ -35,8 +35,10 @@ pub struct Options {
     pub keymap: Keymap,
     pub theme: Theme,
     pub log_path: Option<PathBuf>,
-    /// Setpoints per second.
+    /// Setpoints per second (on a serial line, within what it carries).
     pub rate_hz: f64,
+    /// The rate asked for, when the serial line could not carry it.
+    pub lowered: Option<crate::link::line::Lowered>,
     /// No telemetry for this long and the link counts as lost.
     pub link_timeout: Duration,
     /// A sequence to load at the start.
@@ -45,6 +47,8 @@ pub struct Options {
     /// text for the recording.
     pub record: Option<PathBuf>,
     pub profile_text: String,
+    /// The link's key (`--key`); the all-zero key without one.
+    pub key: crate::link::auth::Key,
 }
 
 /// Snapshots published per second while anything moves or a key was pressed
@@ -236,6 +240,12 @@ pub fn run(options: Options) -> anyhow::Result<()> {
         ref a => a.to_string(),
     };
     console.log_path = options.log_path.as_ref().map(|p| p.display().to_string());
+    if options.key.is_unauthenticated() && !matches!(options.address, Address::Mock) {
+        console.say(
+            "the link is unauthenticated (no --key): anyone on this machine or line could send frames; \
+             make a key with `tendon keygen FILE` and give it to both ends",
+        );
+    }
     let recorder = options.record.as_ref().and_then(|path| {
         let session = SessionRecord {
             version: env!("CARGO_PKG_VERSION").into(),
@@ -252,14 +262,18 @@ pub fn run(options: Options) -> anyhow::Result<()> {
         }
     });
     console.recorder = recorder.clone();
+    if let Some(lowered) = &options.lowered {
+        tracing::warn!(baud = lowered.baud, asked_hz = lowered.asked, rate_hz = lowered.rate, "{lowered}");
+        console.say(lowered.to_string());
+    }
     let settings = Settings {
         period: Duration::from_secs_f64(1.0 / options.rate_hz),
         timeout: options.link_timeout,
         keymap: options.keymap.clone(),
     };
-    let (address, profile) = (options.address.clone(), options.profile.clone());
+    let (address, profile, key) = (options.address.clone(), options.profile.clone(), options.key.clone());
     let handle = start(console, settings, recorder.clone(), move || async move {
-        crate::mock::serve::connect(&address, &profile).await.map_err(anyhow::Error::from)
+        crate::mock::serve::connect(&address, &profile, &key).await.map_err(anyhow::Error::from)
     })?;
     if let Some(path) = &options.sequence {
         handle.send(Input::Load(path.clone()));
@@ -420,7 +434,7 @@ fn link_record(event: &str, stats: &crate::link::stats::LinkStats) -> Record {
         received: stats.received,
         lost: stats.lost,
         stale: stats.stale,
-        resyncs: stats.resyncs,
+        sessions: stats.sessions,
         errors: stats.errors.clone(),
         round_trip_ms: stats.round_trip_mean.map(|s| s * 1e3),
     })
@@ -447,6 +461,8 @@ pub struct Controller {
     stats_at: Instant,
     was_lost: bool,
     failures: u64,
+    /// The digest of this console's profile's limits, to check the pack's welcome against.
+    limits: [u8; 8],
 }
 
 impl Controller {
@@ -462,7 +478,11 @@ impl Controller {
         let mut link = link;
         // A pack silent for as long as the link counts as lost may have restarted.
         link.set_resync_after(settings.timeout);
+        let limits = crate::link::limits::Limits::from_profile(&console.profile).digest();
+        let mut console = console;
+        console.link.unauthenticated = link.unauthenticated();
         Controller {
+            limits,
             console,
             link,
             settings,
@@ -605,6 +625,20 @@ impl Controller {
         }
     }
 
+    /// A new session: say so, and whether the pack's limits are this profile's.
+    fn welcome(&mut self, limits: [u8; 8]) {
+        let differ = limits != self.limits;
+        self.console.link.limits_differ = differ;
+        self.console.link.session = self.link.session();
+        tracing::info!(session = ?self.link.session(), limits_differ = differ, "session started");
+        if differ {
+            self.console.say(
+                "the pack enforces other limits than this console's profile: arming is refused; \
+                 give the pack and the console the same profile file",
+            );
+        }
+    }
+
     /// Send a message now; a failure is said and recorded, never dropped.
     async fn send(&mut self, message: Message) {
         if let Err(e) = self.link.send(message).await {
@@ -627,6 +661,8 @@ impl Controller {
         // keyed by strings.
         self.console.link.stats.clone_from(&self.link.stats);
         self.console.link.since_last = self.link.since_last();
+        self.console.link.unauthenticated = self.link.unauthenticated();
+        self.console.link.session = self.link.session();
         if let Some(r) = &self.recorder {
             self.console.recording = Some(r.view());
         }
@@ -659,6 +695,7 @@ impl Controller {
                         }
                     }
                     Message::Ack { command, reply, .. } => self.console.acknowledged(command, reply),
+                    Message::Welcome { limits, .. } => self.welcome(limits),
                     _ => {}
                 },
                 Err(e) => {
@@ -674,9 +711,17 @@ impl Controller {
             self.console.lost();
         }
         let setpoint = self.console.setpoint(dt);
-        match self.link.send(Message::Setpoint(setpoint)).await {
-            Ok(sequence) => {
-                if let Some(r) = &self.recorder {
+        // A lost link gets no setpoints: were the pack still hearing the
+        // console (only the way back lost), they would keep its watchdog fed
+        // and it armed. Hellos go on, to find it again.
+        let sent = if lost {
+            self.link.hello_if_due().await.map(|()| None)
+        } else {
+            self.link.send(Message::Setpoint(setpoint)).await
+        };
+        match sent {
+            Ok(sent) => {
+                if let (Some(r), Some(sequence)) = (&self.recorder, sent) {
                     r.record(Record::setpoint(sequence, &setpoint));
                 }
             }

@@ -36,6 +36,8 @@ pub const STEPS: [(f64, f64); 3] = [(0.1, 0.5), (1.0, 2.0), (5.0, 5.0)];
 const LOG: usize = 200;
 /// After the enable command, the pack has this long to report ARMED, s.
 pub const ARM_GRACE: f64 = 0.5;
+/// A pack armed while the console is not is quick-stopped at most this often, s.
+const UNWANTED_STOP_EVERY: f64 = 1.0;
 /// A command not acknowledged is sent again this often, s ...
 pub const RESEND: f64 = 0.05;
 /// ... until this long has passed, which is a fault of the link, s.
@@ -146,6 +148,12 @@ pub struct LinkView {
     pub address: String,
     pub stats: LinkStats,
     pub since_last: Option<Duration>,
+    /// Frames signed with the all-zero key (no `--key`): anyone could make them.
+    pub unauthenticated: bool,
+    /// The session the pack named, once it has.
+    pub session: Option<u64>,
+    /// The pack's welcome named limits other than this console's profile's.
+    pub limits_differ: bool,
 }
 
 /// What the console does to the world in answer to an event.
@@ -262,6 +270,8 @@ pub struct Console {
     awaiting: Vec<Awaiting>,
     /// The enable has been acknowledged: telemetry after it may complete arming.
     enable_acked: bool,
+    /// When the console last quick-stopped a pack armed without it.
+    unwanted_stop_at: f64,
     /// Commands due to be sent again (the stream sends them after the setpoint).
     outgoing: Vec<Message>,
     gripper_move: Option<GripperMove>,
@@ -362,6 +372,7 @@ impl Console {
             intents: VecDeque::new(),
             awaiting: Vec::new(),
             enable_acked: false,
+            unwanted_stop_at: f64::NEG_INFINITY,
             outgoing: Vec::new(),
             gripper_move: None,
             last_fit: f64::NEG_INFINITY,
@@ -621,6 +632,13 @@ impl Console {
             self.say("cannot arm: no telemetry from the pack yet; check the link panel");
             return Vec::new();
         };
+        if self.link.limits_differ {
+            self.say(
+                "cannot arm: the pack enforces other limits than this console's profile (its welcome's digest \
+                 differs); give both the same profile file",
+            );
+            return Vec::new();
+        }
         match t.state {
             PackState::Fault => {
                 let key = self.key(Action::ClearFault).to_string();
@@ -1133,6 +1151,22 @@ impl Console {
             let key = self.key(Action::Arm);
             self.say(format!("DISARMED: {why}; the console has disarmed too; arm again ({key}) when ready"));
         }
+        // The pack armed while the console is not (an enable whose
+        // acknowledgement came too late, a disarm of the console's own): the
+        // console brings it down. Not in a replay, which sends nothing.
+        if !self.armed
+            && self.arming.is_none()
+            && t.state == PackState::Armed
+            && self.banner.is_none()
+            && self.now - self.unwanted_stop_at >= UNWANTED_STOP_EVERY
+            // Telemetry sent before the pack took the console's own stop.
+            && !self.awaiting.iter().any(|a| matches!(a.command, Command::QuickStop | Command::Disable))
+        {
+            self.unwanted_stop_at = self.now;
+            self.say("the pack reports ARMED but the console is not armed: quick-stopping the pack");
+            let stop = self.command(Command::QuickStop, 0);
+            self.outgoing.push(stop);
+        }
         if !self.armed && self.arming.is_none() {
             for (p, m) in self.position.iter_mut().zip(&t.motors) {
                 *p = f64::from(m.position);
@@ -1258,11 +1292,16 @@ impl Console {
 
     pub fn lost(&mut self) {
         self.halt("the link is lost");
+        self.awaiting.clear();
         if !self.link_lost {
-            self.say("link lost: the console has disarmed; the pack's watchdog stops the motors");
+            self.say(
+                "link lost: the console has disarmed, sent a quick-stop and stopped feeding the pack's watchdog, \
+                 so the pack stops within its watchdog time either way",
+            );
+            // Once, unacknowledged: no acknowledgement can come back.
+            self.outgoing.push(Message::command(Command::QuickStop, 0));
         }
         self.link_lost = true;
-        self.awaiting.clear();
         self.disarm();
     }
 

@@ -635,14 +635,15 @@ fn link_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, b
     let lines = vec![
         Line::raw(format!("address  {}", link.address)),
         Line::from(vec![Span::raw("link     "), state]),
+        auth_line(link, theme),
         Line::raw(format!("round    {} (mean {})", ms(stats.round_trip), ms(stats.round_trip_mean))),
         Line::raw(format!("frames   sent {} received {}", stats.sent, stats.received)),
         Line::raw(format!(
-            "loss     {:.2}% ({} lost, {} stale, resynced {})",
+            "loss     {:.2}% ({} lost, {} stale, {} sessions)",
             100.0 * stats.loss(),
             stats.lost,
             stats.stale,
-            stats.resyncs
+            stats.sessions
         )),
         Line::styled(format!("errors   {errors} {}", detail.join(" ")), error_style),
         Line::raw(format!("last     {last}")),
@@ -661,6 +662,22 @@ fn link_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, b
     ];
     let title = folded_title(console, "link", boxed);
     frame.render_widget(Paragraph::new(lines).block(block(title, boxed, theme)), area);
+}
+
+/// How the link is signed, and whether the pack's limits are this profile's.
+fn auth_line(link: &super::state::LinkView, theme: &Theme) -> Line<'static> {
+    let session = link.session.map_or("no session yet".to_string(), |s| format!("session {:04x}", s >> 48));
+    if link.limits_differ {
+        return Line::styled(
+            "auth     PACK LIMITS DIFFER from this profile: arming refused; give both the same profile",
+            theme.fault(),
+        );
+    }
+    if link.unauthenticated {
+        Line::styled(format!("auth     UNAUTHENTICATED (no --key), {session}"), theme.warn())
+    } else {
+        Line::raw(format!("auth     signed with --key, {session}"))
+    }
 }
 
 fn log_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, boxed: bool) {

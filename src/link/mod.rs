@@ -2,8 +2,11 @@
 //! sequence checking and the statistics the console shows. Transports and the
 //! mock pack build on these.
 
+pub mod auth;
 pub mod framing;
+pub mod limits;
+pub mod line;
 pub mod protocol;
-pub mod sequence;
+pub mod session;
 pub mod stats;
 pub mod transport;

@@ -2,43 +2,53 @@
 //! little-endian layout, and the checks a receiver makes. Offsets and sizes here
 //! are the document's tables; change one, change both.
 
+use super::auth::{Signer, TAG};
 use crc::{CRC_32_ISO_HDLC, Crc, Table};
 
 pub const MAGIC: u8 = 0x54;
-pub const VERSION: u8 = 1;
-/// Header (10 bytes) and CRC (4 bytes) around every payload.
-pub const OVERHEAD: usize = 14;
-const HEADER: usize = 10;
+pub const VERSION: u8 = 2;
+/// Header (20 bytes), CRC (4) and signature (16) around every payload.
+pub const OVERHEAD: usize = HEADER + 4 + TAG;
+const HEADER: usize = 20;
 /// Position-controlled motors in a setpoint and in telemetry (18 cables, the gripper).
 pub const MOTORS: usize = 19;
 /// The largest payload of any message type.
 pub const MAX_PAYLOAD: usize = TELEMETRY_SIZE;
 pub const MAX_FRAME: usize = OVERHEAD + MAX_PAYLOAD;
+/// Sequence numbers are 48 bits on the wire.
+pub const SEQUENCE_MAX: u64 = (1 << 48) - 1;
 
-const SETPOINT_SIZE: usize = 88;
-const COMMAND_SIZE: usize = 4;
-const HEARTBEAT_SIZE: usize = 8;
-const TELEMETRY_SIZE: usize = 16 + 16 * MOTORS;
-const ACK_SIZE: usize = 8;
+pub const SETPOINT_SIZE: usize = 88;
+pub const COMMAND_SIZE: usize = 4;
+pub const HEARTBEAT_SIZE: usize = 8;
+pub const HELLO_SIZE: usize = 8;
+pub const TELEMETRY_SIZE: usize = 24 + 16 * MOTORS;
+pub const ACK_SIZE: usize = 12;
+pub const WELCOME_SIZE: usize = 16;
 
 /// CRC-32/ISO-HDLC: the CRC-32 of Ethernet and zlib (slice-by-16 tables: the
-/// telemetry frame is 334 bytes, and a byte-wise table made the codec twice as slow).
+/// telemetry frame is 368 bytes, and a byte-wise table made the codec twice as slow).
 pub const CRC: Crc<u32, Table<16>> = Crc::<u32, Table<16>>::new(&CRC_32_ISO_HDLC);
 
-/// Why a frame was dropped. Every kind is counted; none stops a reader.
+/// Why a frame was refused. Every kind is counted; none stops a reader.
+/// The order is the order of the checks (docs/protocol.md, "Refusing frames").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, thiserror::Error)]
 #[non_exhaustive]
 pub enum FrameError {
-    #[error("frame shorter than the 14-byte minimum")]
+    #[error("frame shorter than the 40-byte minimum")]
     Truncated,
     #[error("bad magic byte")]
     BadMagic,
+    #[error("a protocol version 1 frame (unsigned): update the other end to version 2")]
+    Version1,
     #[error("unsupported protocol version")]
     BadVersion,
     #[error("payload length disagrees with the frame")]
     BadLength,
     #[error("CRC mismatch")]
     BadCrc,
+    #[error("signature mismatch: forged, altered, or signed with another key")]
+    BadSignature,
     #[error("unknown message type")]
     UnknownType,
     #[error("payload length wrong for its message type")]
@@ -49,6 +59,18 @@ pub enum FrameError {
     FrameTooLong,
     #[error("serial frame not valid COBS")]
     BadCobs,
+    #[error("a message type the other end sends, not this one")]
+    WrongDirection,
+    #[error("not in the present session (an old or another console's session)")]
+    OtherSession,
+    #[error("sequence not newer than one already taken (a replay or a reordering)")]
+    Stale,
+    #[error("from another address than the session's console")]
+    OtherAddress,
+    #[error("a hello refused: the pack is armed, or another console's session is live")]
+    HelloRefused,
+    #[error("unauthenticated frame from beyond this machine: give both ends a key (--key)")]
+    Unauthenticated,
 }
 
 /// Motor states, in the spirit of CiA 402 drives.
@@ -130,9 +152,12 @@ pub struct MotorReport {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Telemetry {
     pub time_us: u64,
-    pub last_setpoint: u32,
+    /// The sequence of the last setpoint applied in this session; 0 for none yet.
+    pub last_setpoint: u64,
     pub state: PackState,
     pub spindle_rpm: u16,
+    /// Frames the pack has refused since it started, for every reason.
+    pub refused: u32,
     pub motors: [MotorReport; MOTORS],
 }
 
@@ -148,11 +173,21 @@ pub enum Message {
     Heartbeat {
         time_us: u64,
     },
+    /// The console asks for a session; `nonce` is fresh for every hello.
+    Hello {
+        nonce: u64,
+    },
     Telemetry(Box<Telemetry>),
     Ack {
-        sequence: u32,
+        sequence: u64,
         command: u8,
         reply: Reply,
+    },
+    /// The pack's answer to a hello: the hello's nonce, and the digest of the
+    /// limits the pack enforces (`limits::digest`).
+    Welcome {
+        nonce: u64,
+        limits: [u8; 8],
     },
 }
 
@@ -166,9 +201,16 @@ impl Message {
             Message::Setpoint(_) => 0x01,
             Message::Command { .. } => 0x02,
             Message::Heartbeat { .. } => 0x03,
+            Message::Hello { .. } => 0x04,
             Message::Telemetry(_) => 0x10,
             Message::Ack { .. } => 0x11,
+            Message::Welcome { .. } => 0x12,
         }
+    }
+
+    /// Whether the console sends this kind (types below 0x10); the pack sends the rest.
+    pub fn from_console(&self) -> bool {
+        self.kind() < 0x10
     }
 
     fn payload_size(kind: u8) -> Option<usize> {
@@ -176,26 +218,38 @@ impl Message {
             0x01 => Some(SETPOINT_SIZE),
             0x02 => Some(COMMAND_SIZE),
             0x03 => Some(HEARTBEAT_SIZE),
+            0x04 => Some(HELLO_SIZE),
             0x10 => Some(TELEMETRY_SIZE),
             0x11 => Some(ACK_SIZE),
+            0x12 => Some(WELCOME_SIZE),
             _ => None,
         }
+    }
+
+    /// The whole frame's size for a message type, bytes (before any serial framing).
+    pub fn frame_size(kind: u8) -> Option<usize> {
+        Message::payload_size(kind).map(|n| OVERHEAD + n)
     }
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Frame {
-    pub sequence: u32,
+    /// The session the frame belongs to: 0 in a hello, else the one the
+    /// pack's welcome named.
+    pub session: u64,
+    /// 48 bits, strictly increasing per sender within a session, from 1.
+    pub sequence: u64,
     pub message: Message,
 }
 
-/// Append the frame's bytes to `out`.
-pub fn encode(frame: &Frame, out: &mut Vec<u8>) {
+/// Append the frame's bytes to `out`, signed by `signer`.
+pub fn encode(frame: &Frame, signer: &Signer, out: &mut Vec<u8>) {
     let start = out.len();
     let kind = frame.message.kind();
     let size = Message::payload_size(kind).unwrap_or(0);
     out.extend_from_slice(&[MAGIC, VERSION, kind, 0]);
-    out.extend_from_slice(&frame.sequence.to_le_bytes());
+    out.extend_from_slice(&frame.session.to_le_bytes());
+    out.extend_from_slice(&(frame.sequence & SEQUENCE_MAX).to_le_bytes()[..6]);
     out.extend_from_slice(&(size as u16).to_le_bytes());
     match &frame.message {
         Message::Setpoint(s) => {
@@ -211,11 +265,13 @@ pub fn encode(frame: &Frame, out: &mut Vec<u8>) {
             out.extend_from_slice(&argument.to_le_bytes());
         }
         Message::Heartbeat { time_us } => out.extend_from_slice(&time_us.to_le_bytes()),
+        Message::Hello { nonce } => out.extend_from_slice(&nonce.to_le_bytes()),
         Message::Telemetry(t) => {
             out.extend_from_slice(&t.time_us.to_le_bytes());
-            out.extend_from_slice(&t.last_setpoint.to_le_bytes());
+            out.extend_from_slice(&(t.last_setpoint & SEQUENCE_MAX).to_le_bytes());
             out.extend_from_slice(&[t.state as u8, 0]);
             out.extend_from_slice(&t.spindle_rpm.to_le_bytes());
+            out.extend_from_slice(&t.refused.to_le_bytes());
             for m in &t.motors {
                 out.extend_from_slice(&m.position.to_le_bytes());
                 out.extend_from_slice(&m.velocity.to_le_bytes());
@@ -226,13 +282,19 @@ pub fn encode(frame: &Frame, out: &mut Vec<u8>) {
             }
         }
         Message::Ack { sequence, command, reply } => {
-            out.extend_from_slice(&sequence.to_le_bytes());
+            out.extend_from_slice(&(sequence & SEQUENCE_MAX).to_le_bytes());
             out.extend_from_slice(&[*command, *reply as u8, 0, 0]);
+        }
+        Message::Welcome { nonce, limits } => {
+            out.extend_from_slice(&nonce.to_le_bytes());
+            out.extend_from_slice(limits);
         }
     }
     debug_assert_eq!(out.len() - start, HEADER + size);
     let crc = CRC.checksum(&out[start..]);
     out.extend_from_slice(&crc.to_le_bytes());
+    let tag = signer.tag(&out[start..]);
+    out.extend_from_slice(&tag);
 }
 
 /// Little-endian reads from a payload whose length was checked beforehand.
@@ -268,8 +330,14 @@ impl Reader<'_> {
     }
 }
 
-/// Check and read one frame (a whole UDP datagram, or one COBS-decoded serial frame).
-pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
+/// Check and read one frame (a whole UDP datagram, or one COBS-decoded serial
+/// frame), in the document's order: size, magic, version, length, CRC,
+/// signature, type, payload length, values.
+pub fn decode(bytes: &[u8], signer: &Signer) -> Result<Frame, FrameError> {
+    // A version 1 frame is at least 14 bytes: told apart before the v2 minimum.
+    if bytes.len() >= 2 && bytes[0] == MAGIC && bytes[1] == 1 {
+        return Err(FrameError::Version1);
+    }
     if bytes.len() < OVERHEAD {
         return Err(FrameError::Truncated);
     }
@@ -279,21 +347,29 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
     if bytes[1] != VERSION {
         return Err(FrameError::BadVersion);
     }
-    let size = usize::from(u16::from_le_bytes([bytes[8], bytes[9]]));
+    let size = usize::from(u16::from_le_bytes([bytes[18], bytes[19]]));
     if bytes.len() != OVERHEAD + size {
         return Err(FrameError::BadLength);
     }
-    let (body, crc) = bytes.split_at(HEADER + size);
+    let (signed, tag) = bytes.split_at(HEADER + size + 4);
+    let (body, crc) = signed.split_at(HEADER + size);
     if CRC.checksum(body) != u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]) {
         return Err(FrameError::BadCrc);
+    }
+    if !signer.verify(signed, tag) {
+        return Err(FrameError::BadSignature);
     }
     let kind = bytes[2];
     let expected = Message::payload_size(kind).ok_or(FrameError::UnknownType)?;
     if size != expected {
         return Err(FrameError::BadPayloadLength);
     }
-    let sequence = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]);
-    let mut r = Reader { bytes: &body[HEADER..], at: 0 };
+    let mut r = Reader { bytes: body, at: 4 };
+    let session = r.u64();
+    let mut sequence = [0u8; 8];
+    sequence[..6].copy_from_slice(&r.take::<6>());
+    let sequence = u64::from_le_bytes(sequence);
+    let _size = r.u16();
     let message = match kind {
         0x01 => Message::Setpoint(Setpoint {
             time_us: r.u64(),
@@ -308,12 +384,14 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
             Message::Command { code, argument }
         }
         0x03 => Message::Heartbeat { time_us: r.u64() },
+        0x04 => Message::Hello { nonce: r.u64() },
         0x10 => {
             let time_us = r.u64();
-            let last_setpoint = r.u32();
+            let last_setpoint = r.u64() & SEQUENCE_MAX;
             let state = pack_state(r.u8()).ok_or(FrameError::BadValue)?;
             let _reserved = r.u8();
             let spindle_rpm = r.u16();
+            let refused = r.u32();
             let mut motors = [MotorReport::default(); MOTORS];
             for m in &mut motors {
                 m.position = r.i32();
@@ -324,17 +402,18 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
                 let _reserved = r.u8();
                 m.errors = r.u16();
             }
-            Message::Telemetry(Box::new(Telemetry { time_us, last_setpoint, state, spindle_rpm, motors }))
+            Message::Telemetry(Box::new(Telemetry { time_us, last_setpoint, state, spindle_rpm, refused, motors }))
         }
         0x11 => {
-            let sequence = r.u32();
+            let sequence = r.u64() & SEQUENCE_MAX;
             let command = r.u8();
             let reply = reply(r.u8()).ok_or(FrameError::BadValue)?;
             Message::Ack { sequence, command, reply }
         }
+        0x12 => Message::Welcome { nonce: r.u64(), limits: r.take() },
         _ => return Err(FrameError::UnknownType),
     };
-    Ok(Frame { sequence, message })
+    Ok(Frame { session, sequence, message })
 }
 
 pub fn command(code: u8) -> Option<Command> {
@@ -393,11 +472,10 @@ mod tests {
 
     #[test]
     fn sizes_match_the_document() {
-        let mut out = Vec::new();
-        let setpoint = Setpoint { time_us: 1, positions: [0; MOTORS], spindle_rpm: 0, flags: 0 };
-        encode(&Frame { sequence: 0, message: Message::Setpoint(setpoint) }, &mut out);
-        assert_eq!(out.len(), 14 + 88);
-        assert_eq!(TELEMETRY_SIZE, 320);
+        let frame = |kind| Message::frame_size(kind).unwrap_or(0);
+        assert_eq!([frame(0x01), frame(0x02), frame(0x03), frame(0x04)], [128, 44, 48, 48]);
+        assert_eq!([frame(0x10), frame(0x11), frame(0x12)], [368, 52, 56]);
+        assert_eq!(MAX_FRAME, 368);
     }
 
     #[test]
@@ -407,7 +485,9 @@ mod tests {
         positions[0] = -2;
         positions[18] = 0x0102_0304;
         let setpoint = Setpoint { time_us: 0x1122_3344_5566_7788, positions, spindle_rpm: 9000, flags: MOTION_ENABLED };
-        let mut bytes = vec![0x54, 1, 0x01, 0, 0x78, 0x56, 0x34, 0x12, 88, 0];
+        let mut bytes = vec![0x54, 2, 0x01, 0];
+        bytes.extend_from_slice(&[0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01]);
+        bytes.extend_from_slice(&[0x78, 0x56, 0x34, 0x12, 0xBC, 0x9A, 88, 0]);
         bytes.extend_from_slice(&[0x88, 0x77, 0x66, 0x55, 0x44, 0x33, 0x22, 0x11]);
         bytes.extend_from_slice(&[0xFE, 0xFF, 0xFF, 0xFF]);
         bytes.extend(std::iter::repeat_n(0u8, 4 * 17));
@@ -415,9 +495,14 @@ mod tests {
         bytes.extend_from_slice(&[0x28, 0x23, 0x01, 0x00]);
         let crc = CRC.checksum(&bytes);
         bytes.extend_from_slice(&crc.to_le_bytes());
+        let signer = Signer::unauthenticated();
+        let tag = signer.tag(&bytes);
+        bytes.extend_from_slice(&tag);
+        let frame =
+            Frame { session: 0x0102_0304_0506_0708, sequence: 0x9ABC_1234_5678, message: Message::Setpoint(setpoint) };
         let mut encoded = Vec::new();
-        encode(&Frame { sequence: 0x1234_5678, message: Message::Setpoint(setpoint) }, &mut encoded);
+        encode(&frame, &signer, &mut encoded);
         assert_eq!(encoded, bytes);
-        assert_eq!(decode(&bytes), Ok(Frame { sequence: 0x1234_5678, message: Message::Setpoint(setpoint) }));
+        assert_eq!(decode(&bytes, &signer), Ok(frame));
     }
 }

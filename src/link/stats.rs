@@ -8,13 +8,17 @@ use std::collections::BTreeMap;
 pub struct LinkStats {
     pub sent: u64,
     pub received: u64,
-    /// Valid frames refused as older than, or the same as, one already taken.
+    /// Signed frames refused as older than, or the same as, one already taken
+    /// in the session (replayed or reordered).
     pub stale: u64,
-    /// Times the pack's sequence was taken afresh after a silence longer than
-    /// the resync gap (a restarted pack).
-    pub resyncs: u64,
+    /// Sessions started (a hello answered by a welcome).
+    pub sessions: u64,
     /// Frames the peer sent that never arrived, from gaps in its sequence numbers.
     pub lost: u64,
+    /// Frames of the regular stream (the console's setpoints, the pack's
+    /// telemetry) not written because the serial line was still busy with
+    /// earlier bytes: the next one supersedes each. Not lost: never sent.
+    pub skipped: u64,
     /// Refused frames by reason.
     pub errors: BTreeMap<String, u64>,
     /// Round-trip time from a setpoint to the telemetry that reports it applied,
@@ -25,22 +29,21 @@ pub struct LinkStats {
 
 impl LinkStats {
     pub fn count_error(&mut self, error: FrameError) {
+        if error == FrameError::Stale {
+            self.stale += 1;
+            return;
+        }
         *self.errors.entry(format!("{error:?}")).or_insert(0) += 1;
     }
 
+    /// Every refused frame, stale ones included.
     pub fn error_total(&self) -> u64 {
-        self.errors.values().sum()
+        self.errors.values().sum::<u64>() + self.stale
     }
 
     /// A frame with sequence `seq` was taken after `last`: count the gap as lost.
-    pub fn count_gap(&mut self, seq: u32, last: Option<u32>) {
-        if let Some(last) = last {
-            let gap = seq.wrapping_sub(last);
-            // A jump of more than a second's frames is a restart, not loss.
-            if (2..=10_000).contains(&gap) {
-                self.lost += u64::from(gap - 1);
-            }
-        }
+    pub fn count_gap(&mut self, seq: u64, last: u64) {
+        self.lost += seq.saturating_sub(last).saturating_sub(1);
     }
 
     pub fn record_round_trip(&mut self, seconds: f64) {

@@ -8,11 +8,13 @@
 pub mod motor;
 pub mod serve;
 
+use crate::link::auth::{Key, Signer};
+use crate::link::limits::Limits;
 use crate::link::protocol::{
     Command, Frame, MOTION_ENABLED, MOTORS, Message, MotorState, PackState, Reply, Setpoint, Telemetry, command,
     decode, errors,
 };
-use crate::link::sequence::SequenceFilter;
+use crate::link::session::{Admitted, ConsoleSession, PackSession, PackView, Peer};
 use crate::link::stats::LinkStats;
 use crate::profile::Profile;
 use motor::{Axis, AxisModel};
@@ -47,6 +49,9 @@ pub struct PackConfig {
     pub spindle_max_rpm: f64,
     /// rpm per second.
     pub spindle_ramp: f64,
+    /// The profile's limits in the wire's units, which the pack's welcome
+    /// names: the drives' own (`axes`) have headroom beyond them.
+    pub limits: Limits,
 }
 
 impl PackConfig {
@@ -91,7 +96,7 @@ impl PackConfig {
             }
         });
         let spindle_max_rpm = profile.spindle.as_ref().map_or(0.0, |s| s.max_rpm);
-        PackConfig { axes, spindle_max_rpm, spindle_ramp: spindle_max_rpm / 2.0 }
+        PackConfig { axes, spindle_max_rpm, spindle_ramp: spindle_max_rpm / 2.0, limits: Limits::from_profile(profile) }
     }
 }
 
@@ -103,12 +108,14 @@ pub struct Pack {
     spindle_rpm: f64,
     spindle_target: f64,
     watchdog: f64,
-    /// The last setpoint or heartbeat (the watchdog), and the last frame taken.
+    /// The last setpoint or heartbeat taken (the watchdog's clock).
     last_feed: f64,
-    last_heard: f64,
-    last_setpoint: u32,
-    from_console: SequenceFilter,
-    sent: u32,
+    /// The sequence of the last setpoint applied in this session (0: none).
+    last_setpoint: u64,
+    signer: Signer,
+    session: PackSession,
+    /// The digest of the limits the pack enforces, for its welcome.
+    limits: [u8; 8],
     now: f64,
     pub stats: LinkStats,
     /// Deaf and dumb, as behind a cut cable: what it is sent never arrives and
@@ -118,6 +125,7 @@ pub struct Pack {
 
 impl Pack {
     pub fn new(config: PackConfig) -> Self {
+        let limits = config.limits.digest();
         let axes = config.axes.iter().enumerate().map(|(i, m)| Axis::new(*m, i as u64 + 1)).collect();
         Pack {
             config,
@@ -127,20 +135,45 @@ impl Pack {
             spindle_target: 0.0,
             watchdog: DEFAULT_WATCHDOG,
             last_feed: 0.0,
-            last_heard: 0.0,
             last_setpoint: 0,
-            from_console: SequenceFilter::default(),
-            sent: 0,
+            signer: Signer::unauthenticated(),
+            session: PackSession::default(),
+            limits,
             now: 0.0,
             stats: LinkStats::default(),
             muted: false,
         }
     }
 
-    /// One datagram or serial frame from the console, at time `now`; the reply, if any.
-    pub fn receive(&mut self, bytes: &[u8], now: f64) -> Option<Frame> {
-        match decode(bytes) {
-            Ok(frame) => self.handle(frame, now),
+    /// The pack signs and checks with this key (the all-zero key by default:
+    /// unauthenticated, loopback and serial only).
+    pub fn with_key(mut self, key: &Key) -> Self {
+        self.signer = Signer::new(key);
+        self
+    }
+
+    pub fn signer(&self) -> &Signer {
+        &self.signer
+    }
+
+    /// Where the pack's frames go: the session's console, once a hello started one.
+    pub fn peer(&self) -> Option<Peer> {
+        self.session.peer()
+    }
+
+    /// Start a session with a console that talks to this pack without a wire
+    /// (the tests' rigs, the benches): its hello, the pack's welcome. Whether
+    /// the pack welcomed it.
+    pub fn welcome(&mut self, console: &mut ConsoleSession, from: Peer, now: f64) -> bool {
+        let hello = console.hello();
+        let Some(welcome) = self.handle(hello, from, now) else { return false };
+        console.admit(welcome, &mut LinkStats::default()).is_ok()
+    }
+
+    /// One datagram or serial frame from `from` at time `now`; the reply, if any.
+    pub fn receive(&mut self, bytes: &[u8], from: Peer, now: f64) -> Option<Frame> {
+        match decode(bytes, &self.signer) {
+            Ok(frame) => self.handle(frame, from, now),
             Err(error) => {
                 self.stats.count_error(error);
                 None
@@ -148,22 +181,27 @@ impl Pack {
         }
     }
 
-    /// A decoded frame from the console; the acknowledgement of a command.
-    pub fn handle(&mut self, frame: Frame, now: f64) -> Option<Frame> {
-        // A pack's own messages coming back are not for it: dropped before they
-        // can move the sequence on.
-        if matches!(frame.message, Message::Telemetry(_) | Message::Ack { .. }) {
-            self.stats.count_error(crate::link::protocol::FrameError::UnknownType);
-            return None;
-        }
-        // After a silence longer than the watchdog, the console may have restarted.
-        if now - self.last_heard > self.watchdog {
-            self.from_console.reset();
-        }
-        if !self.from_console.take(frame.sequence, &mut self.stats) {
-            return None;
-        }
-        self.last_heard = now;
+    /// A signed frame from `from`: taken only if it is the console's, of the
+    /// session and newer (docs/protocol.md, "Sessions"); the reply, if any:
+    /// a welcome to a hello, an acknowledgement to a command.
+    pub fn handle(&mut self, frame: Frame, from: Peer, now: f64) -> Option<Frame> {
+        let view = PackView {
+            armed: self.state == PackState::Armed,
+            quiet_after: self.watchdog,
+            unauthenticated: self.signer.is_unauthenticated(),
+        };
+        let frame = match self.session.admit(frame, from, now, view, &mut self.stats) {
+            Ok(Admitted::Take(frame)) => frame,
+            Ok(Admitted::Hello { nonce }) => {
+                // A new session: nothing of the last one's is "applied" in it.
+                self.last_setpoint = 0;
+                return Some(self.frame(Message::Welcome { nonce, limits: self.limits }));
+            }
+            Err(error) => {
+                self.stats.count_error(error);
+                return None;
+            }
+        };
         match frame.message {
             Message::Setpoint(s) => {
                 self.last_feed = now;
@@ -181,11 +219,11 @@ impl Pack {
                 };
                 Some(self.frame(Message::Ack { sequence: frame.sequence, command: code, reply }))
             }
-            Message::Telemetry(_) | Message::Ack { .. } => None,
+            Message::Hello { .. } | Message::Telemetry(_) | Message::Ack { .. } | Message::Welcome { .. } => None,
         }
     }
 
-    fn apply(&mut self, s: &Setpoint, sequence: u32) {
+    fn apply(&mut self, s: &Setpoint, sequence: u64) {
         if self.state != PackState::Armed {
             return;
         }
@@ -322,15 +360,15 @@ impl Pack {
             last_setpoint: self.last_setpoint,
             state: self.state,
             spindle_rpm: self.spindle_rpm.round() as u16,
+            refused: u32::try_from(self.stats.error_total()).unwrap_or(u32::MAX),
             motors,
         };
         self.frame(Message::Telemetry(Box::new(telemetry)))
     }
 
     fn frame(&mut self, message: Message) -> Frame {
-        self.sent = self.sent.wrapping_add(1);
         self.stats.sent += 1;
-        Frame { sequence: self.sent, message }
+        self.session.frame(message)
     }
 
     /// Inject a fault on motor `index` (0-based): its error `bits` persist until `remove_cause`.

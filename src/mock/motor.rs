@@ -159,7 +159,8 @@ impl Axis {
             self.errors |= errors::FOLLOWING;
         }
         self.errors |= self.cause;
-        if self.errors & errors::FAULTS != 0 && self.state != MotorState::Fault {
+        // A quick-stopping axis brakes to rest before it is in fault (below).
+        if self.errors & errors::FAULTS != 0 && !matches!(self.state, MotorState::Fault | MotorState::QuickStop) {
             self.state = if self.state == MotorState::Enabled { MotorState::QuickStop } else { MotorState::Fault };
         }
         if self.state == MotorState::QuickStop && self.errors & errors::FAULTS != 0 && self.at_rest() {

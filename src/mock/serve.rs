@@ -1,9 +1,13 @@
 //! The mock pack on a wire: a 1 kHz control loop that steps the simulation,
 //! takes the console's frames, answers commands and streams telemetry, through
 //! optional impairments (loss, delay, corruption) for tests and rehearsals.
+//! On a serial line with a baud rate, telemetry is decimated to what the line
+//! carries (`line::telemetry_period_ms`) and skipped while the line is busy;
+//! acknowledgements and welcomes are never held back.
 
 use super::Pack;
 use crate::link::framing::{SerialDecoder, encode_serial};
+use crate::link::line::{Line, telemetry_period_ms};
 use crate::link::protocol::{Frame, FrameError, MAX_FRAME, encode};
 use crate::link::transport::Channel;
 use std::collections::VecDeque;
@@ -88,8 +92,43 @@ impl Impairer {
 #[derive(Debug)]
 pub enum PackWire {
     Udp(UdpSocket),
+    /// A serial line with no rate (a pseudo-terminal): telemetry every 1 ms, unpaced.
     Serial(SerialStream),
+    /// A serial line at `baud`: telemetry as often as the line's budget allows.
+    SerialAt {
+        stream: SerialStream,
+        baud: u32,
+    },
     Channel(Channel),
+}
+
+/// How the pack's telemetry is paced on its wire.
+#[derive(Debug)]
+struct Pacing {
+    /// Telemetry at most this often.
+    period: Duration,
+    /// The serial line's transmit queue, if it has a rate.
+    line: Option<Line>,
+}
+
+impl Pacing {
+    fn of(wire: &PackWire) -> Pacing {
+        match wire {
+            PackWire::SerialAt { baud, .. } => {
+                Pacing { period: Duration::from_millis(telemetry_period_ms(*baud)), line: Some(Line::new(*baud)) }
+            }
+            PackWire::Udp(_) | PackWire::Serial(_) | PackWire::Channel(_) => {
+                Pacing { period: Duration::from_millis(1), line: None }
+            }
+        }
+    }
+
+    /// Whether the line is still sending: telemetry then waits for a later
+    /// tick, so that an acknowledgement waits behind at most one telemetry
+    /// frame. (No slack: the period leaves the line idle before each frame.)
+    fn busy(&self, now: Instant) -> bool {
+        self.line.is_some_and(|l| l.busy(now.into_std(), Duration::ZERO))
+    }
 }
 
 /// The shared view of a running mock pack.
@@ -103,7 +142,9 @@ pub async fn serve(
     impairments: Impairments,
     counts: Arc<Mutex<ImpairmentCounts>>,
 ) -> std::io::Result<()> {
+    let mut pacing = Pacing::of(&wire);
     let start = Instant::now();
+    let mut telemetry_due = start;
     let mut tick = interval(Duration::from_millis(1));
     tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let mut impairer = Impairer {
@@ -112,8 +153,6 @@ pub async fn serve(
         inbound: Lane::default(),
         outbound: Lane::default(),
     };
-    let mut peer: Option<SocketAddr> = None;
-    let mut heard = false;
     let mut serial = SerialDecoder::new();
     let mut datagram = vec![0u8; 2048];
     loop {
@@ -122,44 +161,57 @@ pub async fn serve(
                 let now = Instant::now();
                 let seconds = (now - start).as_secs_f64();
                 let mut replies: Vec<Frame> = Vec::new();
-                {
+                let (signer, peer) = {
                     let mut p = pack.lock().map_err(|_| std::io::Error::other("mock pack state poisoned"))?;
                     let inbound = Impairer::due(&mut impairer.inbound, now);
                     let muted = p.muted;
                     for (from, bytes) in inbound.into_iter().filter(|_| !muted) {
-                        // Only a valid frame tells the pack where its console is.
-                        if crate::link::protocol::decode(&bytes).is_ok() {
-                            heard = true;
-                            if from.is_some() {
-                                peer = from;
-                            }
-                        }
-                        replies.extend(p.receive(&bytes, seconds));
+                        replies.extend(p.receive(&bytes, from, seconds));
                     }
                     p.step(seconds);
-                    if heard && !p.muted {
-                        replies.push(p.telemetry());
+                    // Telemetry only once a session has named the console, and
+                    // only to it (docs/protocol.md, "Sessions"); after the
+                    // acknowledgements and welcomes of the tick, never before.
+                    if p.peer().is_some() && !p.muted && now >= telemetry_due {
+                        if pacing.busy(now) {
+                            // Tried again next tick, before a sequence number is taken.
+                            p.stats.skipped += 1;
+                        } else {
+                            replies.push(p.telemetry());
+                            // On schedule, or a period from now after a stall.
+                            telemetry_due += pacing.period;
+                            if telemetry_due <= now {
+                                telemetry_due = now + pacing.period;
+                            }
+                        }
                     }
-                }
+                    (p.signer().clone(), p.peer().flatten())
+                };
                 // Encoded for the wire before the impairments, so that corruption
                 // hits the bytes that travel (on serial, COBS and its delimiter too).
                 for frame in replies {
                     let mut bytes = Vec::with_capacity(MAX_FRAME + 8);
                     match &wire {
-                        PackWire::Serial(_) => encode_serial(&frame, &mut bytes),
-                        PackWire::Udp(_) | PackWire::Channel(_) => encode(&frame, &mut bytes),
+                        PackWire::Serial(_) | PackWire::SerialAt { .. } => encode_serial(&frame, &signer, &mut bytes),
+                        PackWire::Udp(_) | PackWire::Channel(_) => encode(&frame, &signer, &mut bytes),
                     }
-                    impairer.admit(false, None, bytes, now);
+                    impairer.admit(false, peer, bytes, now);
                 }
-                for (_, bytes) in Impairer::due(&mut impairer.outbound, now) {
+                for (to, bytes) in Impairer::due(&mut impairer.outbound, now) {
                     match &mut wire {
                         PackWire::Udp(socket) => {
-                            if let Some(peer) = peer {
+                            if let Some(peer) = to {
                                 // A full socket buffer drops the frame, as a network would.
                                 let _ = socket.try_send_to(&bytes, peer);
                             }
                         }
-                        PackWire::Serial(stream) => stream.write_all(&bytes).await?,
+                        PackWire::Serial(stream) | PackWire::SerialAt { stream, .. } => {
+                            let at = Instant::now();
+                            stream.write_all(&bytes).await?;
+                            if let Some(line) = &mut pacing.line {
+                                line.wrote(bytes.len(), at.into_std());
+                            }
+                        }
                         PackWire::Channel(c) => {
                             if c.tx.send(bytes).is_err() {
                                 return Ok(());
@@ -207,23 +259,14 @@ async fn receive(wire: &mut PackWire, datagram: &mut [u8], serial: &mut SerialDe
             Some(bytes) => Ok(vec![(None, Ok(bytes))]),
             None => std::future::pending().await,
         },
-        PackWire::Serial(stream) => {
+        PackWire::Serial(stream) | PackWire::SerialAt { stream, .. } => {
             let n = stream.read(datagram).await?;
             if n == 0 {
                 return Err(std::io::Error::from(std::io::ErrorKind::UnexpectedEof));
             }
             let mut frames = Vec::new();
-            serial.push(&datagram[..n], |f| {
-                // Good frames go on as frame bytes, through the same impairments as UDP.
-                frames.push((
-                    None,
-                    f.map(|frame| {
-                        let mut raw = Vec::new();
-                        encode(&frame, &mut raw);
-                        raw
-                    }),
-                ));
-            });
+            // Frames go on as their bytes, through the same impairments as UDP.
+            serial.push_raw(&datagram[..n], |raw| frames.push((None, raw)));
             Ok(frames)
         }
     }
@@ -254,8 +297,9 @@ pub fn spawn(pack: Pack, wire: PackWire, impairments: Impairments) -> Running {
 /// An in-process mock pack and the console's link to it.
 pub fn in_process(pack: Pack, impairments: Impairments) -> (crate::link::transport::Link, Running) {
     let (console, pack_end) = Channel::pair();
+    let key = crate::link::auth::Key::unauthenticated();
     let running = spawn(pack, PackWire::Channel(pack_end), impairments);
-    (crate::link::transport::Link::channel(console), running)
+    (crate::link::transport::Link::channel(console, &key), running)
 }
 
 /// Open the console's link at `address`; for `mock`, start an in-process pack
@@ -263,6 +307,7 @@ pub fn in_process(pack: Pack, impairments: Impairments) -> (crate::link::transpo
 pub async fn connect(
     address: &crate::link::transport::Address,
     profile: &crate::profile::Profile,
+    key: &crate::link::auth::Key,
 ) -> Result<(crate::link::transport::Link, Option<Running>), crate::link::transport::LinkError> {
     match address {
         crate::link::transport::Address::Mock => {
@@ -270,6 +315,6 @@ pub async fn connect(
                 in_process(Pack::new(super::PackConfig::from_profile(profile)), Impairments::default());
             Ok((link, Some(running)))
         }
-        other => Ok((crate::link::transport::Link::open_polled(other).await?, None)),
+        other => Ok((crate::link::transport::Link::open_polled(other, key).await?, None)),
     }
 }

@@ -53,7 +53,8 @@ pub struct SessionRecord {
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct SetpointRecord {
-    pub sequence: u32,
+    /// The frame's sequence in its session (48 bits).
+    pub sequence: u64,
     pub time_us: u64,
     pub positions: Vec<i32>,
     pub spindle_rpm: u16,
@@ -65,9 +66,13 @@ pub struct SetpointRecord {
 /// `position[4]` and the like by the viewers.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]
 pub struct TelemetryRecord {
-    pub sequence: u32,
+    pub sequence: u64,
     pub time_us: u64,
-    pub last_setpoint: u32,
+    pub last_setpoint: u64,
+    /// Frames the pack has refused since it started. Absent from recordings
+    /// of protocol version 1.
+    #[serde(default)]
+    pub refused: u32,
     /// The pack: Idle, Armed, Stopping or Fault.
     pub state: String,
     pub spindle_rpm: u16,
@@ -105,10 +110,10 @@ pub struct LinkRecord {
     pub received: u64,
     pub lost: u64,
     pub stale: u64,
-    /// Times the pack's sequence was taken afresh after a silence (a restarted
-    /// pack). Absent from recordings made before it was counted.
-    #[serde(default)]
-    pub resyncs: u64,
+    /// Sessions started with the pack (each a hello and its welcome). Older
+    /// recordings counted resyncs of the sequence here.
+    #[serde(default, alias = "resyncs")]
+    pub sessions: u64,
     pub errors: BTreeMap<String, u64>,
     pub round_trip_ms: Option<f64>,
 }
@@ -175,7 +180,7 @@ impl Record {
         }
     }
 
-    pub fn setpoint(sequence: u32, s: &Setpoint) -> Record {
+    pub fn setpoint(sequence: u64, s: &Setpoint) -> Record {
         Record::Setpoint(SetpointRecord {
             sequence,
             time_us: s.time_us,
@@ -185,11 +190,12 @@ impl Record {
         })
     }
 
-    pub fn telemetry(sequence: u32, t: &Telemetry, commanded: &[i32; MOTORS]) -> Record {
+    pub fn telemetry(sequence: u64, t: &Telemetry, commanded: &[i32; MOTORS]) -> Record {
         Record::Telemetry(TelemetryRecord {
             sequence,
             time_us: t.time_us,
             last_setpoint: t.last_setpoint,
+            refused: t.refused,
             state: format!("{:?}", t.state),
             spindle_rpm: t.spindle_rpm,
             position: t.motors.iter().map(|m| m.position).collect(),

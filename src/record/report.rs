@@ -47,7 +47,7 @@ pub struct LinkSummary {
     pub received: u64,
     pub lost: u64,
     pub stale: u64,
-    pub resyncs: u64,
+    pub sessions: u64,
     pub errors: u64,
     pub round_trip_ms: Option<f64>,
     pub losses: Vec<Event>,
@@ -202,7 +202,7 @@ pub fn report(path: &Path) -> Result<Report, ReadError> {
                     r.link_stats.received = l.received;
                     r.link_stats.lost = l.lost;
                     r.link_stats.stale = l.stale;
-                    r.link_stats.resyncs = l.resyncs;
+                    r.link_stats.sessions = l.sessions;
                     r.link_stats.errors = l.errors.values().sum();
                     r.link_stats.round_trip_ms = l.round_trip_ms;
                 }
@@ -335,12 +335,12 @@ impl Report {
         }
         let l = &self.link_stats;
         s += &format!(
-            "  link: {} sent, {} received, {} lost, {} stale, resynced {}, {} refused, round trip {}\n",
+            "  link: {} sent, {} received, {} lost, {} stale, {} sessions, {} refused, round trip {}\n",
             l.sent,
             l.received,
             l.lost,
             l.stale,
-            l.resyncs,
+            l.sessions,
             l.errors,
             l.round_trip_ms.map_or("-".to_string(), |m| format!("{m:.2} ms"))
         );

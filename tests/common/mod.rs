@@ -7,6 +7,7 @@ pub mod live;
 use tendon::console::action::Action;
 use tendon::console::state::{Console, Effect};
 use tendon::link::protocol::{Frame, Message, Setpoint, Telemetry};
+use tendon::link::session::ConsoleSession;
 use tendon::mock::{Pack, PackConfig};
 use tendon::profile::Profile;
 
@@ -17,7 +18,7 @@ pub struct Rig {
     pub wire: Vec<Setpoint>,
     /// Commands are lost on the way to the pack (setpoints still arrive).
     pub drop_commands: bool,
-    sequence: u32,
+    session: ConsoleSession,
     t: f64,
 }
 
@@ -27,8 +28,10 @@ impl Rig {
     }
 
     pub fn with(profile: Profile) -> Rig {
-        let pack = Pack::new(PackConfig::from_profile(&profile));
-        Rig { console: Console::new(profile), pack, wire: Vec::new(), drop_commands: false, sequence: 0, t: 0.0 }
+        let mut pack = Pack::new(PackConfig::from_profile(&profile));
+        let mut session = ConsoleSession::default();
+        assert!(pack.welcome(&mut session, None, 0.0), "the pack welcomes the rig's console");
+        Rig { console: Console::new(profile), pack, wire: Vec::new(), drop_commands: false, session, t: 0.0 }
     }
 
     /// A frame to the pack; its acknowledgement back to the console.
@@ -36,9 +39,8 @@ impl Rig {
         if self.drop_commands && matches!(message, Message::Command { .. }) {
             return;
         }
-        self.sequence += 1;
-        if let Some(Frame { message: Message::Ack { command, reply, .. }, .. }) =
-            self.pack.handle(Frame { sequence: self.sequence, message }, self.t)
+        let Some(frame) = self.session.frame(message) else { return };
+        if let Some(Frame { message: Message::Ack { command, reply, .. }, .. }) = self.pack.handle(frame, None, self.t)
         {
             self.console.acknowledged(command, reply);
         }
@@ -103,6 +105,9 @@ impl Rig {
         let profile = (*self.console.profile).clone();
         self.pack = Pack::new(PackConfig::from_profile(&profile));
         self.pack.step(self.t);
+        // The console's hello after the silence: a new session.
+        self.session = ConsoleSession::default();
+        assert!(self.pack.welcome(&mut self.session, None, self.t), "the restarted pack welcomes the console");
     }
 
     /// Plan the sequence `text` (TOML) from where the arms are, and load it.
