@@ -239,8 +239,9 @@ fn a_profile_without_a_spindle_never_turns_one_and_the_speed_stays_within_its_to
     assert!(rig.wire.iter().all(|s| f64::from(s.spindle_rpm) <= top));
     assert_eq!(f64::from(rig.wire.last().expect("sent").spindle_rpm), top);
 
+    // The [spindle] table, to its last field (accel_rpm_s), goes.
     let start = BUILTIN_TEXT.find("[spindle]").expect("a spindle section");
-    let end = BUILTIN_TEXT[start..].find("max_rpm").map(|i| start + i).expect("max_rpm");
+    let end = BUILTIN_TEXT[start..].find("accel_rpm_s").map(|i| start + i).expect("accel_rpm_s");
     let end = BUILTIN_TEXT[end..].find('\n').map_or(BUILTIN_TEXT.len(), |i| end + i);
     let text = format!("{}{}", &BUILTIN_TEXT[..start], &BUILTIN_TEXT[end..]);
     let profile = Profile::from_toml(&text, "no spindle").expect("valid");

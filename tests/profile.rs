@@ -325,3 +325,34 @@ fn load_with_text_gives_the_very_text_it_validated() {
     assert!(matches!(Profile::load_with_text(&path), Err(ProfileError::Read { .. })));
     let _ = std::fs::remove_dir(dir);
 }
+
+#[test]
+fn a_missing_spindle_accel_rpm_s_is_named_with_its_line_and_what_to_write() {
+    let (text, _) = edited(&[("accel_rpm_s = 3000.0\n", "")]);
+    let error = Profile::from_toml(&text, FILE).expect_err("refused");
+    let ProfileError::Syntax { line, message, path, .. } = &error else { panic!("{error:?}") };
+    // The table that lacks it: its header's line.
+    let table = text.lines().position(|l| l == "[spindle]").expect("the [spindle] table") + 1;
+    assert_eq!((*line, path.as_str()), (table, FILE), "{error}");
+    assert!(message.contains("missing field `accel_rpm_s`"), "{message}");
+    assert!(message.contains("ramp in rpm/s under [spindle]"), "{message}");
+    assert_eq!(error.to_string().lines().count(), 1, "{error}");
+}
+
+#[test]
+fn a_non_positive_or_non_finite_spindle_accel_rpm_s_is_refused_at_its_line() {
+    for (value, problem) in [
+        ("0.0", Problem::NotPositive { value: 0.0, unit: "rpm/s" }),
+        ("-3000.0", Problem::NotPositive { value: -3000.0, unit: "rpm/s" }),
+        ("nan", Problem::NotFinite),
+    ] {
+        let (error, line) = refused(&[("accel_rpm_s = 3000.0", &format!("accel_rpm_s = {value}"))]);
+        let (field, found) = problem_at(&error, line);
+        assert_eq!(field, "spindle / accel_rpm_s");
+        assert_eq!(found, problem);
+        let text = error.to_string();
+        assert!(text.starts_with(&format!("{FILE}:{line}:")), "{text}");
+    }
+    let spindle = Profile::builtin().expect("valid").spindle.expect("a spindle");
+    assert_eq!(spindle.accel_rpm_s, 3000.0);
+}

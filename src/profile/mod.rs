@@ -144,6 +144,8 @@ pub struct Spindle {
     pub arm: String,
     pub motor: MotorId,
     pub max_rpm: f64,
+    /// The drive's spin-up and spin-down ramp, rpm/s.
+    pub accel_rpm_s: f64,
 }
 
 impl Profile {
@@ -246,6 +248,9 @@ fn what_to_write(field: &str) -> Option<&'static str> {
     match field {
         "accel_mm_s2" => Some(
             "add each motor's largest cable acceleration in mm/s^2, no more than the pack's own ramp (e.g. 10 x speed_mm_s: full speed in 0.1 s)",
+        ),
+        "accel_rpm_s" => Some(
+            "add the spindle drive's spin-up and spin-down ramp in rpm/s under [spindle], as set in the drive (e.g. max_rpm / 4: full speed in 4 s)",
         ),
         _ => None,
     }

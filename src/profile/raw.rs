@@ -91,4 +91,5 @@ pub struct RawSpindle {
     pub arm: Spanned<String>,
     pub motor: Spanned<i64>,
     pub max_rpm: Spanned<f64>,
+    pub accel_rpm_s: Spanned<f64>,
 }

@@ -451,7 +451,8 @@ fn spindle(
         c.refuse(s.motor.span(), "spindle / motor", Problem::MotorUsedTwice { motor: i64::from(id), first });
     }
     let max_rpm = c.positive(&s.max_rpm, "spindle / max_rpm", "rpm");
-    Spindle { arm: s.arm.get_ref().clone(), motor: id, max_rpm }
+    let accel_rpm_s = c.positive(&s.accel_rpm_s, "spindle / accel_rpm_s", "rpm/s");
+    Spindle { arm: s.arm.get_ref().clone(), motor: id, max_rpm, accel_rpm_s }
 }
 
 #[cfg(test)]
