@@ -78,7 +78,8 @@ fn re_arming_after_a_fault_does_not_restart_the_spindle() {
     rig.act(Action::SpindleToggle);
     rig.run(0.1);
     assert!(rig.wire.last().unwrap().spindle_rpm > 0, "the spindle runs as asked");
-    rig.pack.inject(0, errors::OVER_TEMPERATURE);
+    // A cause that goes when told (an overheated winding would take 17 s to cool).
+    rig.pack.inject(0, errors::OVER_CURRENT);
     rig.run(0.3);
     assert_eq!(rig.measured().state, PackState::Fault);
     rig.pack.remove_cause(0);

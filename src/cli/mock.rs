@@ -164,4 +164,17 @@ mod tests {
         assert!(parse_fault("5@1").unwrap_err().to_string().contains("MOTOR:KIND@SECONDS"));
         assert!(parse_fault("5:encoder@soon").unwrap_err().to_string().contains("not a number of seconds"));
     }
+
+    #[test]
+    fn an_over_temperature_from_the_command_line_heats_the_winding() {
+        let (motor, bits, _) = parse_fault("5:over-temperature@0").expect("parses");
+        let profile = crate::profile::Profile::builtin().expect("valid");
+        let mut pack = crate::mock::Pack::new(crate::mock::PackConfig::from_profile(&profile));
+        pack.inject(motor, bits);
+        pack.step(0.001);
+        let axis = &pack.axes[4];
+        assert!(axis.temperature() > crate::mock::TEMPERATURE_LIMIT);
+        assert_eq!(axis.errors, errors::OVER_TEMPERATURE);
+        assert_eq!(pack.state, crate::link::protocol::PackState::Fault);
+    }
 }

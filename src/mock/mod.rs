@@ -15,7 +15,7 @@ use crate::link::protocol::{
 use crate::link::sequence::SequenceFilter;
 use crate::link::stats::LinkStats;
 use crate::profile::Profile;
-use motor::{Axis, AxisModel};
+use motor::{Axis, AxisModel, Contact};
 
 /// A small deterministic random source (xorshift64): the simulation's noise and
 /// impairments repeat run to run for a given seed.
@@ -40,20 +40,27 @@ impl XorShift {
 
 /// The default watchdog, s (docs/protocol.md).
 pub const DEFAULT_WATCHDOG: f64 = 0.1;
+/// A winding's over-temperature limit and the level below which it counts as
+/// cooled, degrees C.
+pub const TEMPERATURE_LIMIT: f64 = 80.0;
+pub const TEMPERATURE_RESET: f64 = 70.0;
+/// Where an injected over-temperature leaves the winding, degrees C.
+pub const OVERHEATED: f64 = 85.0;
+/// The least time *stopping* lasts, s: one control step, so that telemetry shows it.
+const LEAST_STOP: f64 = 0.001;
 
 #[derive(Debug, Clone)]
 pub struct PackConfig {
     pub axes: [AxisModel; MOTORS],
     pub spindle_max_rpm: f64,
-    /// rpm per second.
-    pub spindle_ramp: f64,
+    /// The spindle's ramp up and down, rpm/s.
+    pub spindle_accel: f64,
 }
 
 impl PackConfig {
-    /// Axes from the profile's motor map: travel and speed from its limits (the
-    /// drive itself may run 50% faster than the console is allowed to ask, and
-    /// ramp 50% harder than the profile's acceleration), a 5 ms loop, a following
-    /// limit of 2 mm of cable, 1 count of encoder noise.
+    /// Axes from the profile's motor map: travel, speed and acceleration exactly
+    /// the profile's (the console plans within 97% of them), a 5 ms loop, a
+    /// following limit of 2 mm of cable, 1 count of encoder noise.
     pub fn from_profile(profile: &Profile) -> Self {
         let axes = std::array::from_fn(|i| {
             let id = (i + 1) as u8;
@@ -68,30 +75,35 @@ impl PackConfig {
                     ma_per_accel: 0.0,
                     ma_per_speed: 0.0,
                     contact: None,
+                    temperature_limit: TEMPERATURE_LIMIT,
+                    temperature_reset: TEMPERATURE_RESET,
                 };
             };
             let per_mm = m.counts_per_mm().abs();
             let (a, b) = (m.counts(m.travel[0]), m.counts(m.travel[1]));
             let travel = [a.min(b) as i32, a.max(b) as i32];
-            let max_speed = 1.5 * m.speed_limit * per_mm;
-            let contact = profile.gripper.as_ref().filter(|g| g.motor == id).map(|g| {
+            let contact = profile.gripper.as_ref().filter(|g| g.motor == id).map(|g| Contact {
                 // The object sits 80% of the way from open to closed.
-                m.counts(g.open + 0.8 * (g.closed - g.open)) as i32
+                at: m.counts(g.open + 0.8 * (g.closed - g.open)) as i32,
+                closing: (m.counts(g.closed) - m.counts(g.open)).signum() as f64,
             });
             AxisModel {
                 travel,
-                max_speed,
-                max_accel: 1.5 * m.accel_limit * per_mm,
+                max_speed: m.speed_limit * per_mm,
+                max_accel: m.accel_limit * per_mm,
                 lag: 0.005,
                 following_limit: 2.0 * per_mm,
                 noise: 1.0,
                 ma_per_accel: 0.02 * 1000.0 / per_mm.max(1.0),
                 ma_per_speed: 20.0 / per_mm.max(1.0),
                 contact,
+                temperature_limit: TEMPERATURE_LIMIT,
+                temperature_reset: TEMPERATURE_RESET,
             }
         });
-        let spindle_max_rpm = profile.spindle.as_ref().map_or(0.0, |s| s.max_rpm);
-        PackConfig { axes, spindle_max_rpm, spindle_ramp: spindle_max_rpm / 2.0 }
+        let (spindle_max_rpm, spindle_accel) =
+            profile.spindle.as_ref().map_or((0.0, 0.0), |s| (s.max_rpm, s.accel_rpm_s));
+        PackConfig { axes, spindle_max_rpm, spindle_accel }
     }
 }
 
@@ -107,6 +119,9 @@ pub struct Pack {
     last_feed: f64,
     last_heard: f64,
     last_setpoint: u32,
+    /// When the present stop began (pack time, s), and the control steps since.
+    stop_began: f64,
+    stop_steps: u32,
     from_console: SequenceFilter,
     sent: u32,
     now: f64,
@@ -129,6 +144,8 @@ impl Pack {
             last_feed: 0.0,
             last_heard: 0.0,
             last_setpoint: 0,
+            stop_began: 0.0,
+            stop_steps: 0,
             from_console: SequenceFilter::default(),
             sent: 0,
             now: 0.0,
@@ -220,15 +237,13 @@ impl Pack {
                 PackState::Stopping | PackState::Fault => Reply::NotInThisState,
             },
             Command::Disable => {
-                self.axes.iter_mut().filter(|a| a.state != MotorState::Fault).for_each(Axis::disable);
-                if self.state != PackState::Fault {
-                    self.state = PackState::Idle;
-                }
+                // A latched fault survives a disable, even one that cuts its stop short.
+                self.release();
                 self.spindle_target = 0.0;
                 Reply::Accepted
             }
             Command::QuickStop => {
-                self.quick_stop();
+                self.quick_stop(now);
                 Reply::Accepted
             }
             Command::ClearFault => {
@@ -236,7 +251,7 @@ impl Pack {
                     return Reply::Accepted;
                 }
                 // Every axis must clear; none clears while a cause remains.
-                if self.axes.iter().any(|a| a.cause != 0) {
+                if self.axes.iter().any(|a| a.causes() != 0) {
                     return Reply::FaultCausePresent;
                 }
                 self.axes.iter_mut().for_each(|a| {
@@ -262,16 +277,36 @@ impl Pack {
         }
     }
 
-    fn quick_stop(&mut self) {
-        for a in &mut self.axes {
-            if a.state == MotorState::Enabled {
-                a.state = MotorState::QuickStop;
-            }
-        }
+    /// Every enabled motor brakes at its acceleration limit; an armed pack is
+    /// *stopping* from `now` until all are at rest.
+    fn quick_stop(&mut self, now: f64) {
+        self.axes.iter_mut().for_each(Axis::quick_stop);
         self.spindle_target = 0.0;
         if self.state == PackState::Armed {
             self.state = PackState::Stopping;
+            self.stop_began = now.max(self.now);
+            self.stop_steps = 0;
         }
+    }
+
+    /// The stop is over when every motor is at rest, and it has lasted a whole
+    /// control step and `LEAST_STOP` (a stop begun at rest still shows).
+    fn stopped(&self) -> bool {
+        self.stop_steps >= 1 && self.now - self.stop_began >= LEAST_STOP - 1e-9 && self.axes.iter().all(Axis::at_rest)
+    }
+
+    /// Torque off: a motor with a fault latched goes to *fault*, the others
+    /// *disabled*; the pack to *fault* if any has one, else *idle*.
+    fn release(&mut self) {
+        let faulted = self.axes.iter().any(Axis::faulted);
+        for a in &mut self.axes {
+            if a.faulted() {
+                a.fault();
+            } else {
+                a.disable();
+            }
+        }
+        self.state = if faulted { PackState::Fault } else { PackState::Idle };
     }
 
     /// Advance the simulation to `now`, in steps of at most 1 ms.
@@ -287,30 +322,29 @@ impl Pack {
         if self.state == PackState::Armed && self.now - self.last_feed > self.watchdog {
             tracing::debug!(now = self.now, "mock pack: watchdog expired");
             self.axes.iter_mut().for_each(|a| a.errors |= errors::WATCHDOG);
-            self.quick_stop();
+            self.quick_stop(self.now);
         }
         for a in &mut self.axes {
             a.step(dt);
         }
-        let faulted = self.axes.iter().any(|a| a.errors & errors::FAULTS != 0);
+        // One motor's fault stops them all.
+        let faulted = self.axes.iter().any(Axis::faulted);
         if faulted && self.state == PackState::Armed {
-            self.quick_stop();
+            self.quick_stop(self.now);
         }
-        if self.state == PackState::Stopping && self.axes.iter().all(Axis::at_rest) {
-            for a in &mut self.axes {
-                if a.errors & errors::FAULTS != 0 {
-                    a.state = MotorState::Fault;
-                } else if a.state != MotorState::Fault {
-                    a.disable();
-                }
+        if self.state == PackState::Stopping {
+            if self.stopped() {
+                self.release();
+            } else {
+                self.stop_steps += 1;
             }
-            self.state = if faulted { PackState::Fault } else { PackState::Idle };
         }
+        // A cause that arises while idle.
         if self.state == PackState::Idle && faulted {
             self.state = PackState::Fault;
         }
         let target = if self.state == PackState::Armed { self.spindle_target } else { 0.0 };
-        let ramp = self.config.spindle_ramp * dt;
+        let ramp = self.config.spindle_accel * dt;
         self.spindle_rpm += (target - self.spindle_rpm).clamp(-ramp, ramp);
     }
 
@@ -333,14 +367,20 @@ impl Pack {
         Frame { sequence: self.sent, message }
     }
 
-    /// Inject a fault on motor `index` (0-based): its error `bits` persist until `remove_cause`.
+    /// Inject a fault on motor `index` (0-based). Over-temperature heats the
+    /// winding to `OVERHEATED`: the cause lasts until it has cooled below the
+    /// reset level. Every other bit persists until `remove_cause`.
     pub fn inject(&mut self, index: usize, bits: u16) {
         if let Some(a) = self.axes.get_mut(index) {
-            a.cause |= bits & errors::FAULTS;
+            if bits & errors::OVER_TEMPERATURE != 0 {
+                a.heat_to(OVERHEATED);
+            }
+            a.cause |= bits & errors::FAULTS & !errors::OVER_TEMPERATURE;
         }
     }
 
-    /// The injected cause on motor `index` has gone (the fault stays until cleared).
+    /// The injected cause on motor `index` has gone (the fault stays until
+    /// cleared); a hot winding still has to cool.
     pub fn remove_cause(&mut self, index: usize) {
         if let Some(a) = self.axes.get_mut(index) {
             a.cause = 0;
