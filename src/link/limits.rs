@@ -21,6 +21,8 @@ pub struct Limits {
     /// Motors 1 to 19; a motor the profile does not have is all zeros.
     pub motors: [MotorLimits; MOTORS],
     pub spindle_max_rpm: u16,
+    /// The spindle's ramp, rpm/s.
+    pub spindle_accel: u32,
 }
 
 /// A non-negative limit, rounded down into a u32 (saturating).
@@ -45,14 +47,15 @@ impl Limits {
             }
         });
         let spindle_max_rpm = profile.spindle.as_ref().map_or(0, |s| down(s.max_rpm).min(u32::from(u16::MAX)) as u16);
-        Limits { motors, spindle_max_rpm }
+        let spindle_accel = profile.spindle.as_ref().map_or(0, |s| down(s.accel_rpm_s));
+        Limits { motors, spindle_max_rpm, spindle_accel }
     }
 
-    /// The 306 bytes the digest is taken over: per motor, 1 to 19, travel
+    /// The 310 bytes the digest is taken over: per motor, 1 to 19, travel
     /// low and high (i32), speed and acceleration (u32), little-endian; then
-    /// the spindle's maximum (u16).
+    /// the spindle's maximum (u16) and ramp (u32).
     pub fn bytes(&self) -> Vec<u8> {
-        let mut out = Vec::with_capacity(16 * MOTORS + 2);
+        let mut out = Vec::with_capacity(16 * MOTORS + 6);
         for m in &self.motors {
             out.extend_from_slice(&m.travel[0].to_le_bytes());
             out.extend_from_slice(&m.travel[1].to_le_bytes());
@@ -60,6 +63,7 @@ impl Limits {
             out.extend_from_slice(&m.accel.to_le_bytes());
         }
         out.extend_from_slice(&self.spindle_max_rpm.to_le_bytes());
+        out.extend_from_slice(&self.spindle_accel.to_le_bytes());
         out
     }
 
@@ -82,7 +86,8 @@ mod tests {
         // Motor 1: 16384 counts per turn of a 10 mm drum, travel +-40 mm,
         // 20 mm/s, 200 mm/s^2: 40 * 16384 / (2 pi 10) = 10430.38.
         assert_eq!(limits.motors[0], MotorLimits { travel: [-10430, 10430], speed: 5215, accel: 52151 });
-        assert_eq!(limits.bytes().len(), 306);
+        assert_eq!(limits.bytes().len(), 310);
+        assert_eq!((limits.spindle_max_rpm, limits.spindle_accel), (12000, 3000));
         let mut other = limits;
         other.motors[3].speed -= 1;
         assert_ne!(other.digest(), limits.digest());
