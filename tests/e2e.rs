@@ -178,7 +178,8 @@ fn a_terminal_that_goes_away_stops_the_robot() {
 }
 
 /// The telemetry of a pack, to a new console: its hello (every 50 ms until
-/// welcomed: a pack still armed refuses it), then the session's first telemetry.
+/// welcomed: a pack still armed refuses it), a heartbeat that opens the
+/// offered session, then the session's first telemetry.
 fn probe_pack(port: u16) -> tendon::link::protocol::Telemetry {
     use tendon::link::auth::Signer;
     use tendon::link::protocol::{Message, decode, encode};
@@ -190,11 +191,19 @@ fn probe_pack(port: u16) -> tendon::link::protocol::Telemetry {
     let (signer, mut session, mut stats) = (Signer::unauthenticated(), ConsoleSession::default(), LinkStats::default());
     let mut buf = [0u8; 2048];
     let start = Instant::now();
+    let mut opened = false;
     while start.elapsed() < Duration::from_secs(2) {
         if session.id().is_none() {
             let mut out = Vec::new();
             encode(&session.hello(), &signer, &mut out);
             socket.send(&out).expect("sent");
+        } else if !opened {
+            // The first frame of the offered session opens it at the pack.
+            let mut out = Vec::new();
+            let heartbeat = session.frame(Message::Heartbeat { time_us: 0 }).expect("in the session");
+            encode(&heartbeat, &signer, &mut out);
+            socket.send(&out).expect("sent");
+            opened = true;
         }
         while let Ok(n) = socket.recv(&mut buf) {
             let taken = decode(&buf[..n], &signer).and_then(|f| session.admit(f, &mut stats));

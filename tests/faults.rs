@@ -108,12 +108,13 @@ async fn hostile(socket: UdpSocket, profile: Profile, seconds: f64) -> (u64, u64
                 let now = start.elapsed().as_secs_f64();
                 let admitted = decode(&buf[..n], &signer).and_then(|f| session.admit(f, Some(from), now, view, &mut stats));
                 match admitted {
-                    Ok(Admitted::Hello { nonce }) => {
+                    Ok(Admitted::Hello { nonce, session, sequence }) => {
                         out.clear();
-                        encode(&session.frame(Message::Welcome { nonce, limits: digest }), &signer, &mut out);
+                        let welcome = Frame { session, sequence, message: Message::Welcome { nonce, limits: digest } };
+                        encode(&welcome, &signer, &mut out);
                         let _ = socket.send_to(&out, from).await;
                     }
-                    Ok(Admitted::Take(Frame { message: Message::Setpoint(s), .. })) => {
+                    Ok(Admitted::Take(Frame { message: Message::Setpoint(s), .. }) | Admitted::Opened(Frame { message: Message::Setpoint(s), .. })) => {
                         setpoints += 1;
                         for (i, &p) in s.positions.iter().enumerate() {
                             let Some(m) = profile.motor((i + 1) as u8) else { continue };

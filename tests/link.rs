@@ -331,25 +331,35 @@ async fn serial_frames_split_across_reads_and_two_in_one_read_over_a_pty() {
     // ...which a pack's session answers with a welcome echoing its nonce.
     let mut session = PackSession::default();
     let view = PackView { armed: false, quiet_after: 0.1, unauthenticated: false };
-    let Ok(Admitted::Hello { nonce }) = session.admit(hello, None, 0.0, view, &mut LinkStats::default()) else {
+    let Ok(Admitted::Hello { nonce, session: offered, sequence }) =
+        session.admit(hello, None, 0.0, view, &mut LinkStats::default())
+    else {
         panic!("the hello was refused")
     };
     let limits = [7; 8];
     let mut welcome = Vec::new();
-    encode_serial(&session.frame(Message::Welcome { nonce, limits }), &signer, &mut welcome);
+    let answer = Frame { session: offered, sequence, message: Message::Welcome { nonce, limits } };
+    encode_serial(&answer, &signer, &mut welcome);
     pack_end.write_all(&welcome).await.expect("write");
 
+    // The pack's next frames of the offered session (the console has it now).
+    let mut sent = sequence;
     let mut telemetry = |position: i32| {
         let mut motors = [MotorReport::default(); MOTORS];
         motors[0].position = position;
-        session.frame(Message::Telemetry(Box::new(Telemetry {
-            time_us: 0,
-            last_setpoint: 0,
-            state: PackState::Idle,
-            spindle_rpm: 0,
-            refused: 0,
-            motors,
-        })))
+        sent += 1;
+        Frame {
+            session: offered,
+            sequence: sent,
+            message: Message::Telemetry(Box::new(Telemetry {
+                time_us: 0,
+                last_setpoint: 0,
+                state: PackState::Idle,
+                spindle_rpm: 0,
+                refused: 0,
+                motors,
+            })),
+        }
     };
     let mut first = Vec::new();
     encode_serial(&telemetry(11), &signer, &mut first);
@@ -368,7 +378,7 @@ async fn serial_frames_split_across_reads_and_two_in_one_read_over_a_pty() {
         Some(Frame { message: Message::Welcome { limits: got, .. }, .. }) => assert_eq!(got, limits),
         other => panic!("expected the welcome, got {other:?}"),
     }
-    assert_eq!(link.session(), session.id());
+    assert_eq!(link.session(), Some(offered));
     assert_eq!(link.pack_limits(), Some(limits));
     let mut positions = Vec::new();
     while positions.len() < 3 {
@@ -459,6 +469,10 @@ async fn a_restarted_pack_is_heard_again_after_the_silence_gap_in_a_new_session(
     assert!(matches!(hand.pump().as_slice(), [Frame { message: Message::Welcome { .. }, .. }]));
     assert!(matches!(take(&mut link).await, Some(Frame { message: Message::Welcome { .. }, .. })));
     let first = link.session().expect("a session");
+    // The console's first frame of the offered session opens it at the pack.
+    assert!(link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent").is_some());
+    assert!(hand.pump().is_empty());
+    assert_eq!(hand.pack.stats.sessions, 1);
     for _ in 0..100 {
         let bytes = hand.telemetry();
         hand.deliver(bytes);
@@ -486,6 +500,12 @@ async fn a_restarted_pack_is_heard_again_after_the_silence_gap_in_a_new_session(
     let second = link.session().expect("a session");
     assert_ne!(second, first);
     assert_eq!(link.stats.sessions, 2);
+    // Offered, not opened: the rebooted pack has no session until the console speaks in it.
+    assert_eq!((hand.pack.stats.sessions, hand.pack.peer()), (0, None));
+    let received = hand.pack.stats.received;
+    assert_eq!(link.send(Message::Heartbeat { time_us: 3 }).await.expect("sent"), Some(1), "numbered afresh");
+    assert!(hand.pump().is_empty());
+    assert_eq!(hand.pack.stats.received, received + 1, "taken by the rebooted pack");
     assert_eq!(hand.pack.stats.sessions, 1);
 
     // The first session's frame, arriving now, is refused as another session's.
@@ -498,10 +518,6 @@ async fn a_restarted_pack_is_heard_again_after_the_silence_gap_in_a_new_session(
     assert!(
         matches!(take(&mut link).await, Some(Frame { session, message: Message::Telemetry(_), .. }) if session == second)
     );
-    let received = hand.pack.stats.received;
-    assert_eq!(link.send(Message::Heartbeat { time_us: 3 }).await.expect("sent"), Some(1));
-    assert!(hand.pump().is_empty());
-    assert_eq!(hand.pack.stats.received, received + 1, "taken by the rebooted pack");
     assert_eq!((hand.pack.stats.stale, refused(&hand.pack.stats, "OtherSession")), (0, 2));
     assert_eq!((link.stats.stale, link.stats.lost), (0, 0));
 }
@@ -523,6 +539,9 @@ async fn an_outage_within_the_session_counts_its_loss_and_needs_no_new_session()
     hand.pump();
     assert!(matches!(take(&mut link).await, Some(Frame { message: Message::Welcome { .. }, .. })));
     let session = link.session().expect("a session");
+    // The console's first frame of the offered session opens it at the pack.
+    link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent");
+    hand.pump();
     for _ in 0..2 {
         let bytes = hand.telemetry();
         hand.deliver(bytes);

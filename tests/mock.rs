@@ -317,11 +317,11 @@ fn an_unknown_command_is_refused_with_an_acknowledgement() {
     let mut c = Console::default();
     c.open(&mut pack, 0.0);
     let frame = c.frame(Message::Command { code: 99, argument: 0 });
+    let sequence = frame.sequence;
     let reply = pack.handle(frame, None, 0.0).map(|f| f.message);
-    assert_eq!(reply, Some(Message::Ack { sequence: 1, command: 99, reply: Reply::UnknownCommand }));
+    assert_eq!(reply, Some(Message::Ack { sequence, command: 99, reply: Reply::UnknownCommand }));
     // The undefined code was taken: its sequence is used up.
-    let replayed =
-        Frame { session: c.session.id().unwrap_or(0), sequence: 1, message: Message::Heartbeat { time_us: 0 } };
+    let replayed = Frame { session: c.session.id().unwrap_or(0), sequence, message: Message::Heartbeat { time_us: 0 } };
     assert!(pack.handle(replayed, None, 0.001).is_none());
     assert_eq!(pack.stats.stale, 1);
 }

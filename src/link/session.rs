@@ -43,13 +43,20 @@ fn count_taken(stats: &mut LinkStats, sequence: u64, newest: u64) {
     }
 }
 
-/// The pack's side: at most one session, bound to the address its hello came from.
+/// The pack's side: at most one session, bound to one console's address,
+/// and the sessions it has offered in welcomes but not yet seen used.
 #[derive(Debug, Clone, Default)]
 pub struct PackSession {
     current: Option<Conversation>,
     /// The pack's own sequence in the present session.
     sent: u64,
+    /// Welcomed, not yet proven: one per address, the newest `OFFERS`.
+    offers: Vec<Offer>,
 }
+
+/// Sessions offered at once, one per address: a flood of replayed hellos
+/// from many addresses can push out an offer, never the present session.
+pub const OFFERS: usize = 8;
 
 #[derive(Debug, Clone, Copy)]
 struct Conversation {
@@ -59,25 +66,38 @@ struct Conversation {
     newest: u64,
     /// When a frame was last taken in it, s.
     heard: f64,
-    /// Nothing but hellos taken yet: the console may not have had the welcome.
-    pending: bool,
+}
+
+/// A session named in a welcome. It becomes the present session only when a
+/// signed frame of it comes from the same address: proof that the sender
+/// holds the key and saw the welcome, which a replayed hello is not.
+#[derive(Debug, Clone, Copy)]
+struct Offer {
+    id: u64,
+    peer: Peer,
+    /// The pack's sequence in it (its welcomes).
+    sent: u64,
 }
 
 /// What the pack does with a frame it took.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Admitted {
-    /// A frame of the session: act on it.
+    /// A frame of the present session: act on it.
     Take(Frame),
-    /// A hello started a new session: answer with a welcome echoing `nonce`.
-    Hello { nonce: u64 },
+    /// The first frame of a session the pack offered: from now on the present
+    /// session (nothing of the last one is "applied" in it). Act on it too.
+    Opened(Frame),
+    /// A hello: answer with a welcome echoing `nonce`, in `session`, as the
+    /// pack's frame `sequence` of it.
+    Hello { nonce: u64, session: u64, sequence: u64 },
 }
 
-/// How the pack's state bears on a hello.
+/// How the pack's state bears on a new session.
 #[derive(Debug, Clone, Copy)]
 pub struct PackView {
     pub armed: bool,
-    /// A session silent for longer than this, s, gives way to another console's
-    /// hello (the pack's watchdog timeout).
+    /// A session silent for longer than this, s, gives way to another
+    /// console's (the pack's watchdog timeout).
     pub quiet_after: f64,
     /// No key: frames from beyond this machine are refused.
     pub unauthenticated: bool,
@@ -104,48 +124,75 @@ impl PackSession {
             if frame.session != 0 {
                 return Err(FrameError::OtherSession);
             }
-            let live_elsewhere = self.current.is_some_and(|c| c.peer != from && now - c.heard <= view.quiet_after);
-            if view.armed || live_elsewhere {
+            // Another console's session in use, or an armed pack: no offer
+            // (one could not be opened anyway, and a replayed hello gets nothing).
+            if view.armed || self.live_elsewhere(from, now, view) {
                 return Err(FrameError::HelloRefused);
             }
-            if let Some(c) = self.current.as_mut().filter(|c| c.pending && c.peer == from) {
-                // Hellos that crossed their welcomes on a slow link: the same
-                // session again, or each would start a new one and none would hold.
-                c.heard = now;
-                stats.received += 1;
-                return Ok(Admitted::Hello { nonce });
-            }
-            self.current =
-                Some(Conversation { id: random_nonzero(), peer: from, newest: 0, heard: now, pending: true });
-            self.sent = 0;
             stats.received += 1;
-            stats.sessions += 1;
-            return Ok(Admitted::Hello { nonce });
+            // Hellos from one address share its offer (on a slow link later
+            // hellos cross the first welcome; each must name the same session).
+            let offer = match self.offers.iter_mut().find(|o| o.peer == from) {
+                Some(offer) => offer,
+                None => {
+                    if self.offers.len() == OFFERS {
+                        self.offers.remove(0);
+                    }
+                    self.offers.push(Offer { id: random_nonzero(), peer: from, sent: 0 });
+                    let last = self.offers.len() - 1;
+                    &mut self.offers[last]
+                }
+            };
+            offer.sent = (offer.sent + 1).min(SEQUENCE_MAX);
+            return Ok(Admitted::Hello { nonce, session: offer.id, sequence: offer.sent });
         }
-        let Some(c) = self.current.as_mut().filter(|c| c.id == frame.session) else {
+        if let Some(c) = self.current.as_mut().filter(|c| c.id == frame.session) {
+            if c.peer != from {
+                return Err(FrameError::OtherAddress);
+            }
+            if frame.sequence <= c.newest {
+                return Err(FrameError::Stale);
+            }
+            count_taken(stats, frame.sequence, c.newest);
+            c.newest = frame.sequence;
+            c.heard = now;
+            return Ok(Admitted::Take(frame));
+        }
+        let Some(at) = self.offers.iter().position(|o| o.id == frame.session) else {
             return Err(FrameError::OtherSession);
         };
-        if c.peer != from {
+        let offer = self.offers[at];
+        if offer.peer != from {
             return Err(FrameError::OtherAddress);
         }
-        if frame.sequence <= c.newest {
-            return Err(FrameError::Stale);
+        // A new session may not take over an armed pack, nor a session another
+        // console is still using.
+        if view.armed || self.live_elsewhere(from, now, view) {
+            return Err(FrameError::HelloRefused);
         }
-        count_taken(stats, frame.sequence, c.newest);
-        c.newest = frame.sequence;
-        c.heard = now;
-        c.pending = false;
-        Ok(Admitted::Take(frame))
+        self.offers.clear();
+        self.current = Some(Conversation { id: offer.id, peer: from, newest: frame.sequence, heard: now });
+        self.sent = offer.sent;
+        stats.sessions += 1;
+        count_taken(stats, frame.sequence, 0);
+        Ok(Admitted::Opened(frame))
     }
 
-    /// A frame of the pack's to send in the present session (after a welcome;
-    /// before any session, in session 0).
+    /// Whether the present session is another address's, heard within the
+    /// watchdog time.
+    fn live_elsewhere(&self, from: Peer, now: f64, view: PackView) -> bool {
+        self.current.is_some_and(|c| c.peer != from && now - c.heard <= view.quiet_after)
+    }
+
+    /// A frame of the pack's to send in the present session (before any, in
+    /// session 0).
     pub fn frame(&mut self, message: Message) -> Frame {
         self.sent = (self.sent + 1).min(SEQUENCE_MAX);
         Frame { session: self.current.map_or(0, |c| c.id), sequence: self.sent, message }
     }
 
-    /// Where the pack's frames go: the session's console, once there is one.
+    /// Where the pack's frames go: the present session's console, once a
+    /// session has been opened.
     pub fn peer(&self) -> Option<Peer> {
         self.current.map(|c| c.peer)
     }
@@ -237,15 +284,19 @@ mod tests {
         Some(SocketAddr::from(([127, 0, 0, 1], port)))
     }
 
-    /// A console and a pack through a session's handshake.
+    /// The welcome a pack sends for an admitted hello.
+    fn welcome(admitted: Result<Admitted, FrameError>) -> Frame {
+        let Ok(Admitted::Hello { nonce, session, sequence }) = admitted else { panic!("hello refused: {admitted:?}") };
+        Frame { session, sequence, message: Message::Welcome { nonce, limits: [0; 8] } }
+    }
+
+    /// A console and a pack through a session's handshake and its first frame.
     fn handshake(console: &mut ConsoleSession, pack: &mut PackSession, from: Peer, now: f64) {
         let mut stats = LinkStats::default();
         let hello = console.hello();
-        let Ok(Admitted::Hello { nonce }) = pack.admit(hello, from, now, view(false), &mut stats) else {
-            panic!("hello refused")
-        };
-        let welcome = pack.frame(Message::Welcome { nonce, limits: [0; 8] });
-        assert!(console.admit(welcome, &mut stats).is_ok());
+        assert!(console.admit(welcome(pack.admit(hello, from, now, view(false), &mut stats)), &mut stats).is_ok());
+        let first = console.frame(Message::Heartbeat { time_us: 0 }).expect("in session");
+        assert!(matches!(pack.admit(first, from, now, view(false), &mut stats), Ok(Admitted::Opened(_))));
     }
 
     #[test]
@@ -255,7 +306,7 @@ mod tests {
         assert!(console.frame(Message::Heartbeat { time_us: 0 }).is_none(), "nothing but a hello before a session");
         handshake(&mut console, &mut pack, address(1), 0.0);
         let first = console.frame(Message::Heartbeat { time_us: 1 }).expect("in session");
-        assert_eq!(first.sequence, 1);
+        assert_eq!(first.sequence, 2, "the handshake's heartbeat was the first");
         let second = console.frame(Message::Heartbeat { time_us: 2 }).expect("in session");
         assert!(pack.admit(second.clone(), address(1), 0.001, view(false), &mut stats).is_ok());
         // Reordered, then replayed.
@@ -274,26 +325,46 @@ mod tests {
     }
 
     #[test]
-    fn a_hello_cannot_take_a_live_or_armed_session() {
+    fn a_replayed_hello_is_welcomed_but_takes_nothing() {
+        let (mut console, mut pack, mut stats) =
+            (ConsoleSession::default(), PackSession::default(), LinkStats::default());
+        let captured = console.hello();
+        handshake(&mut console, &mut pack, address(1), 0.0);
+        let live = pack.id();
+        // Replayed from elsewhere while the console is live: refused.
+        assert_eq!(
+            pack.admit(captured.clone(), address(2), 0.05, view(false), &mut stats),
+            Err(FrameError::HelloRefused)
+        );
+        // The console quiet for longer than the watchdog: a welcome goes back
+        // to the replayer, and the present session is untouched.
+        let _ = welcome(pack.admit(captured.clone(), address(2), 0.5, view(false), &mut stats));
+        assert_eq!((pack.id(), pack.peer()), (live, Some(address(1))));
+        // Armed: refused outright.
+        assert_eq!(pack.admit(captured, address(2), 0.6, view(true), &mut stats), Err(FrameError::HelloRefused));
+        // The console's own session goes on.
+        let next = console.frame(Message::Heartbeat { time_us: 1 }).expect("in session");
+        assert!(matches!(pack.admit(next, address(1), 0.7, view(false), &mut stats), Ok(Admitted::Take(_))));
+    }
+
+    #[test]
+    fn a_second_console_opens_a_session_only_when_the_first_is_quiet_and_the_pack_not_armed() {
         let (mut console, mut pack, mut stats) =
             (ConsoleSession::default(), PackSession::default(), LinkStats::default());
         handshake(&mut console, &mut pack, address(1), 0.0);
-        let mut intruder = ConsoleSession::default();
-        // Another address while the console was heard within the watchdog: refused.
-        assert_eq!(
-            pack.admit(intruder.hello(), address(2), 0.05, view(false), &mut stats),
-            Err(FrameError::HelloRefused)
-        );
-        // Armed: refused from anyone, the console's own address included.
-        assert_eq!(
-            pack.admit(console.hello(), address(1), 0.05, view(true), &mut stats),
-            Err(FrameError::HelloRefused)
-        );
-        // Quiet for longer than the watchdog and not armed: another console may start.
-        assert!(matches!(
-            pack.admit(intruder.hello(), address(2), 0.2, view(false), &mut stats),
-            Ok(Admitted::Hello { .. })
-        ));
+        let mut other = ConsoleSession::default();
+        // The first console was heard within the watchdog time: no offer.
+        assert_eq!(pack.admit(other.hello(), address(2), 0.01, view(false), &mut stats), Err(FrameError::HelloRefused));
+        let hello = other.hello();
+        assert!(other.admit(welcome(pack.admit(hello, address(2), 0.2, view(false), &mut stats)), &mut stats).is_ok());
+        let first = other.frame(Message::Heartbeat { time_us: 0 }).expect("in session");
+        // The first console spoke again meanwhile, or the pack is armed: not opened.
+        let again = console.frame(Message::Heartbeat { time_us: 0 }).expect("in session");
+        assert!(pack.admit(again, address(1), 0.25, view(false), &mut stats).is_ok());
+        assert_eq!(pack.admit(first.clone(), address(2), 0.3, view(false), &mut stats), Err(FrameError::HelloRefused));
+        assert_eq!(pack.admit(first.clone(), address(2), 0.5, view(true), &mut stats), Err(FrameError::HelloRefused));
+        // Quiet for longer than the watchdog, and not armed: opened.
+        assert!(matches!(pack.admit(first, address(2), 0.5, view(false), &mut stats), Ok(Admitted::Opened(_))));
         assert_eq!(pack.peer(), Some(address(2)));
     }
 
@@ -302,14 +373,11 @@ mod tests {
         let (mut console, mut pack, mut stats) =
             (ConsoleSession::default(), PackSession::default(), LinkStats::default());
         let old = console.hello();
-        let Ok(Admitted::Hello { nonce }) = pack.admit(old, address(1), 0.0, view(false), &mut stats) else {
-            panic!("hello refused")
-        };
-        let welcome = pack.frame(Message::Welcome { nonce, limits: [0; 8] });
+        let reply = welcome(pack.admit(old, address(1), 0.0, view(false), &mut stats));
         for _ in 0..HELLOS_REMEMBERED {
             let _newer = console.hello();
         }
-        assert_eq!(console.admit(welcome, &mut stats), Err(FrameError::Stale), "a welcome to a forgotten hello");
+        assert_eq!(console.admit(reply, &mut stats), Err(FrameError::Stale), "a welcome to a forgotten hello");
         assert_eq!(console.id(), None);
     }
 
@@ -320,24 +388,17 @@ mod tests {
         let (mut console, mut pack, mut stats) =
             (ConsoleSession::default(), PackSession::default(), LinkStats::default());
         let (first, second) = (console.hello(), console.hello());
-        let mut welcomes = Vec::new();
-        for hello in [first, second] {
-            let Ok(Admitted::Hello { nonce }) = pack.admit(hello, address(1), 0.06, view(false), &mut stats) else {
-                panic!("hello refused")
-            };
-            welcomes.push(pack.frame(Message::Welcome { nonce, limits: [0; 8] }));
-        }
+        let welcomes: Vec<Frame> = [first, second]
+            .into_iter()
+            .map(|h| welcome(pack.admit(h, address(1), 0.06, view(false), &mut stats)))
+            .collect();
         assert_eq!(welcomes[0].session, welcomes[1].session, "one session for both hellos");
         assert!(console.admit(welcomes[0].clone(), &mut stats).is_ok());
         assert!(console.admit(welcomes[1].clone(), &mut stats).is_ok(), "the second welcome is a frame of the session");
         let heartbeat = console.frame(Message::Heartbeat { time_us: 0 }).expect("in session");
-        assert!(matches!(pack.admit(heartbeat, address(1), 0.2, view(false), &mut stats), Ok(Admitted::Take(_))));
-        // Once the console has spoken in it, a hello starts a new session.
-        let Ok(Admitted::Hello { nonce }) = pack.admit(console.hello(), address(1), 0.3, view(false), &mut stats)
-        else {
-            panic!("hello refused")
-        };
-        assert_ne!(pack.frame(Message::Welcome { nonce, limits: [0; 8] }).session, welcomes[0].session);
+        assert!(matches!(pack.admit(heartbeat, address(1), 0.2, view(false), &mut stats), Ok(Admitted::Opened(_))));
+        // The pack's own sequence goes on from its welcomes.
+        assert_eq!(pack.frame(Message::Heartbeat { time_us: 0 }).sequence, 3);
     }
 
     #[test]

@@ -294,6 +294,9 @@ impl Link {
                 self.recv(until - Instant::now()).await?;
             }
         }
+        // The pack opens the session on the console's first frame of it, and
+        // sends telemetry from then on.
+        self.send(Message::Heartbeat { time_us: 0 }).await?;
         Ok(())
     }
 

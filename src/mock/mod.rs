@@ -186,7 +186,13 @@ impl Pack {
     pub fn welcome(&mut self, console: &mut ConsoleSession, from: Peer, now: f64) -> bool {
         let hello = console.hello();
         let Some(welcome) = self.handle(hello, from, now) else { return false };
-        console.admit(welcome, &mut LinkStats::default()).is_ok()
+        if console.admit(welcome, &mut LinkStats::default()).is_err() {
+            return false;
+        }
+        // The console's first frame of the session opens it at the pack.
+        let Some(heartbeat) = console.frame(Message::Heartbeat { time_us: 0 }) else { return false };
+        self.handle(heartbeat, from, now);
+        self.session.id() == console.id()
     }
 
     /// One datagram or serial frame from `from` at time `now`; the reply, if any.
@@ -201,8 +207,9 @@ impl Pack {
     }
 
     /// A signed frame from `from`: taken only if it is the console's, of the
-    /// session and newer (docs/protocol.md, "Sessions"); the reply, if any:
-    /// a welcome to a hello, an acknowledgement to a command.
+    /// session and newer (docs/protocol.md, "Sessions"); the reply, if any,
+    /// which goes back to `from`: a welcome to a hello, an acknowledgement to
+    /// a command.
     pub fn handle(&mut self, frame: Frame, from: Peer, now: f64) -> Option<Frame> {
         let view = PackView {
             armed: self.state == PackState::Armed,
@@ -211,10 +218,14 @@ impl Pack {
         };
         let frame = match self.session.admit(frame, from, now, view, &mut self.stats) {
             Ok(Admitted::Take(frame)) => frame,
-            Ok(Admitted::Hello { nonce }) => {
+            Ok(Admitted::Opened(frame)) => {
                 // A new session: nothing of the last one's is "applied" in it.
                 self.last_setpoint = 0;
-                return Some(self.frame(Message::Welcome { nonce, limits: self.limits }));
+                frame
+            }
+            Ok(Admitted::Hello { nonce, session, sequence }) => {
+                self.stats.sent += 1;
+                return Some(Frame { session, sequence, message: Message::Welcome { nonce, limits: self.limits } });
             }
             Err(error) => {
                 self.stats.count_error(error);

@@ -160,13 +160,15 @@ pub async fn serve(
             _ = tick.tick() => {
                 let now = Instant::now();
                 let seconds = (now - start).as_secs_f64();
-                let mut replies: Vec<Frame> = Vec::new();
-                let (signer, peer) = {
+                // Each frame with where it goes: a reply back to the frame it
+                // answers (a welcome to its hello's address), telemetry to the session's.
+                let mut replies: Vec<(Frame, Option<SocketAddr>)> = Vec::new();
+                let signer = {
                     let mut p = pack.lock().map_err(|_| std::io::Error::other("mock pack state poisoned"))?;
                     let inbound = Impairer::due(&mut impairer.inbound, now);
                     let muted = p.muted;
                     for (from, bytes) in inbound.into_iter().filter(|_| !muted) {
-                        replies.extend(p.receive(&bytes, from, seconds));
+                        replies.extend(p.receive(&bytes, from, seconds).map(|f| (f, from)));
                     }
                     p.step(seconds);
                     // Telemetry only once a session has named the console, and
@@ -177,7 +179,8 @@ pub async fn serve(
                             // Tried again next tick, before a sequence number is taken.
                             p.stats.skipped += 1;
                         } else {
-                            replies.push(p.telemetry());
+                            let to = p.peer().flatten();
+                            replies.push((p.telemetry(), to));
                             // On schedule, or a period from now after a stall.
                             telemetry_due += pacing.period;
                             if telemetry_due <= now {
@@ -185,17 +188,17 @@ pub async fn serve(
                             }
                         }
                     }
-                    (p.signer().clone(), p.peer().flatten())
+                    p.signer().clone()
                 };
                 // Encoded for the wire before the impairments, so that corruption
                 // hits the bytes that travel (on serial, COBS and its delimiter too).
-                for frame in replies {
+                for (frame, to) in replies {
                     let mut bytes = Vec::with_capacity(MAX_FRAME + 8);
                     match &wire {
                         PackWire::Serial(_) | PackWire::SerialAt { .. } => encode_serial(&frame, &signer, &mut bytes),
                         PackWire::Udp(_) | PackWire::Channel(_) => encode(&frame, &signer, &mut bytes),
                     }
-                    impairer.admit(false, peer, bytes, now);
+                    impairer.admit(false, to, bytes, now);
                 }
                 for (to, bytes) in Impairer::due(&mut impairer.outbound, now) {
                     match &mut wire {
