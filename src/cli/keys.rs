@@ -29,7 +29,7 @@ pub fn keygen(args: &KeygenArgs) -> anyhow::Result<ExitCode> {
 
 /// Whether every address `host` (HOST:PORT) names is on this machine.
 fn loopback(host: &str) -> bool {
-    host.to_socket_addrs().is_ok_and(|mut addrs| addrs.all(|a| a.ip().is_loopback()))
+    host.to_socket_addrs().is_ok_and(|mut addrs| addrs.all(|a| a.ip().to_canonical().is_loopback()))
 }
 
 /// The key for a link to or from `udp` (`None`: serial or in-process): the

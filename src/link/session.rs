@@ -117,7 +117,7 @@ impl PackSession {
         if !frame.message.from_console() {
             return Err(FrameError::WrongDirection);
         }
-        if view.unauthenticated && from.is_some_and(|a| !a.ip().is_loopback()) {
+        if view.unauthenticated && from.is_some_and(|a| !a.ip().to_canonical().is_loopback()) {
             return Err(FrameError::Unauthenticated);
         }
         if let Message::Hello { nonce } = frame.message {
@@ -410,5 +410,8 @@ mod tests {
         assert_eq!(pack.admit(console.hello(), remote, 0.0, keyless, &mut stats), Err(FrameError::Unauthenticated));
         assert!(pack.admit(console.hello(), address(1), 0.0, keyless, &mut stats).is_ok());
         assert!(pack.admit(console.hello(), None, 1.0, keyless, &mut stats).is_ok(), "serial is allowed");
+        // 127.0.0.1 as a dual-stack socket reports it is this machine too.
+        let mapped = Some(SocketAddr::from((std::net::Ipv4Addr::LOCALHOST.to_ipv6_mapped(), 9000)));
+        assert!(pack.admit(console.hello(), mapped, 2.0, keyless, &mut stats).is_ok());
     }
 }
