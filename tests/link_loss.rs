@@ -136,3 +136,36 @@ async fn a_pack_armed_without_the_console_is_quick_stopped() {
     assert!(live.console().log.iter().any(|(_, m)| m.contains("quick-stopping the pack")), "the console says why");
     live.quit().await;
 }
+
+/// A pack signing with another key, or speaking version 1, never comes up:
+/// the console says why, once, in words an operator can act on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_pack_with_another_key_or_version_is_explained() {
+    for (wrong, expected) in [(true, "signed with another key"), (false, "protocol version 1")] {
+        let (console_end, pack_end) = Channel::pair();
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        std::thread::spawn(move || {
+            let other = Signer::new(&Key::from_bytes([7; 32]));
+            let mut pack = Pack::new(PackConfig::from_profile(&Profile::builtin().expect("valid")));
+            while !s.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(1));
+                let mut bytes = Vec::new();
+                encode(&pack.telemetry(), &other, &mut bytes);
+                if !wrong {
+                    // The same frame as version 1 would begin it.
+                    bytes[1] = 1;
+                }
+                if pack_end.tx.send(bytes).is_err() {
+                    return;
+                }
+            }
+        });
+        let mut live = Live::start(Link::channel(console_end, &Key::unauthenticated()), 1000.0, None);
+        live.until(expected, 3.0, |c| c.log.iter().any(|(_, m)| m.contains(expected))).await;
+        let said = live.console().log.iter().filter(|(_, m)| m.contains(expected)).count();
+        assert_eq!(said, 1, "said once");
+        stop.store(true, Ordering::Relaxed);
+        live.quit().await;
+    }
+}

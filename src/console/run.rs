@@ -463,6 +463,8 @@ pub struct Controller {
     failures: u64,
     /// The digest of this console's profile's limits, to check the pack's welcome against.
     limits: [u8; 8],
+    /// The mismatches already explained to the operator, one bit each.
+    explained: u8,
 }
 
 impl Controller {
@@ -483,6 +485,7 @@ impl Controller {
         console.link.unauthenticated = link.unauthenticated();
         Controller {
             limits,
+            explained: 0,
             console,
             link,
             settings,
@@ -654,7 +657,32 @@ impl Controller {
         self.effects(effects).await;
     }
 
+    /// Refusals that mean the two ends do not match, said once each: they
+    /// explain a link that never comes up.
+    fn explain_refusals(&mut self) {
+        const MISMATCHES: [(&str, &str); 2] = [
+            (
+                "Version1",
+                "the pack speaks protocol version 1, which this console refuses: update the pack's \
+                 firmware to version 2 (docs/protocol.md)",
+            ),
+            (
+                "BadSignature",
+                "frames from the pack are signed with another key: give the pack and the console the same \
+                 key file (--key)",
+            ),
+        ];
+        for (i, (name, what)) in MISMATCHES.iter().enumerate() {
+            if self.explained & (1 << i) == 0 && self.link.stats.errors.get(*name).is_some_and(|&n| n > 0) {
+                self.explained |= 1 << i;
+                tracing::warn!(refusal = name, "the link's two ends do not match");
+                self.console.say(*what);
+            }
+        }
+    }
+
     fn snapshot(&mut self) {
+        self.explain_refusals();
         self.last_publish = Instant::now();
         self.published = (self.console.said, self.console.armed, self.console.link_lost);
         // Copied for the screen here, not at every tick: the error counts are
