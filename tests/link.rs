@@ -88,6 +88,42 @@ async fn in_process_the_pack_moves_as_told() {
     assert_eq!(t.state, PackState::Armed);
 }
 
+/// In real time, however late the pack's loop wakes: its velocity field is
+/// the positions' own slope, and its current is positive while the torque
+/// drives towards increasing counts (docs/protocol.md, telemetry).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn in_real_time_velocity_is_the_positions_slope_and_current_has_the_torques_sign() {
+    let _serial = SERIAL.lock().await;
+    let (mut link, _pack) = in_process(pack(), Impairments::default());
+    link.connect(CONNECT).await.expect("welcomed");
+    assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
+    let mut goal = [0; MOTORS];
+    goal[0] = 10_000;
+    let mut frames = Vec::new();
+    let mut tick = interval(Duration::from_millis(1));
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_millis(1500) {
+        tick.tick().await;
+        link.send(setpoint(goal)).await.expect("sent");
+        while let Ok(Some(frame)) = link.recv(Duration::ZERO).await {
+            if let Message::Telemetry(t) = frame.message {
+                frames.push(*t);
+            }
+        }
+    }
+    // Motor 1 at 5215 counts/s reaches it after about 1.9 s: still cruising.
+    let cruise: Vec<_> = frames.windows(2).filter(|w| w[0].motors[0].velocity > 5000).collect();
+    assert!(cruise.len() > 200, "{} frames at cruise", cruise.len());
+    let (first, last) = (cruise[0][0], cruise[cruise.len() - 1][1]);
+    let slope =
+        f64::from(last.motors[0].position - first.motors[0].position) / ((last.time_us - first.time_us) as f64 * 1e-6);
+    let mean = cruise.iter().map(|w| f64::from(w[1].motors[0].velocity)).sum::<f64>() / cruise.len() as f64;
+    assert!((mean / slope - 1.0).abs() < 0.02, "velocity field {mean:.0} against the positions' slope {slope:.0}");
+    let positive = cruise.iter().filter(|w| w[1].motors[0].current_ma > 0).count();
+    assert_eq!(positive, cruise.len(), "moving towards increasing counts against friction: current positive");
+    assert!(cruise.iter().all(|w| w[1].motors[0].current_ma < 5000), "not saturated at cruise");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn udp_ten_thousand_setpoints_at_1_khz_arrive_in_order_with_only_the_injected_loss() {
     let _serial = SERIAL.lock().await;

@@ -165,6 +165,10 @@ impl PackSession {
         if offer.peer != from {
             return Err(FrameError::OtherAddress);
         }
+        // Nothing is taken yet, the greatest sequence is 0: sequence 0 is stale.
+        if frame.sequence == 0 {
+            return Err(FrameError::Stale);
+        }
         // A new session may not take over an armed pack, nor a session another
         // console is still using.
         if view.armed || self.live_elsewhere(from, now, view) {

@@ -50,6 +50,11 @@ pub const TEMPERATURE_RESET: f64 = 70.0;
 pub const OVERHEATED: f64 = 85.0;
 /// The least time *stopping* lasts, s: one control step, so that telemetry shows it.
 const LEAST_STOP: f64 = 0.001;
+/// The control period, s.
+const STEP: f64 = 0.001;
+/// A stop no telemetry frame has shown yet lasts at most this long more, s
+/// (a pack stepped without telemetry, in tests, still ends its stops).
+const UNSEEN_STOP: f64 = 0.01;
 
 #[derive(Debug, Clone)]
 pub struct PackConfig {
@@ -129,6 +134,8 @@ pub struct Pack {
     /// When the present stop began (pack time, s), and the control steps since.
     stop_began: f64,
     stop_steps: u32,
+    /// A telemetry frame has shown the present stop.
+    stop_shown: bool,
     signer: Signer,
     session: PackSession,
     /// The digest of the limits the pack enforces, for its welcome.
@@ -155,6 +162,7 @@ impl Pack {
             last_setpoint: 0,
             stop_began: 0.0,
             stop_steps: 0,
+            stop_shown: false,
             signer: Signer::unauthenticated(),
             session: PackSession::default(),
             limits,
@@ -337,13 +345,17 @@ impl Pack {
             self.state = PackState::Stopping;
             self.stop_began = now.max(self.now);
             self.stop_steps = 0;
+            self.stop_shown = false;
         }
     }
 
     /// The stop is over when every motor is at rest, and it has lasted a whole
     /// control step and `LEAST_STOP` (a stop begun at rest still shows).
     fn stopped(&self) -> bool {
-        self.stop_steps >= 1 && self.now - self.stop_began >= LEAST_STOP - 1e-9 && self.axes.iter().all(Axis::at_rest)
+        let long = self.stop_steps >= 1 && self.now - self.stop_began >= LEAST_STOP - 1e-9;
+        // Shown in a telemetry frame: several steps may pass between two.
+        let seen = self.stop_shown || self.now - self.stop_began >= UNSEEN_STOP - 1e-9;
+        long && seen && self.axes.iter().all(Axis::at_rest)
     }
 
     /// Torque off: a motor with a fault latched goes to *fault*, the others
@@ -360,12 +372,14 @@ impl Pack {
         self.state = if faulted { PackState::Fault } else { PackState::Idle };
     }
 
-    /// Advance the simulation to `now`, in steps of at most 1 ms.
+    /// Advance the simulation to `now` in whole steps of 1 ms, as a drive's
+    /// control loop runs (a remainder waits for the next call): a fraction
+    /// of a step would make the speed and current, which are differences
+    /// over a step, noise.
     pub fn step(&mut self, now: f64) {
-        while self.now < now {
-            let dt = (now - self.now).min(0.001);
-            self.now += dt;
-            self.tick(dt);
+        while self.now + STEP <= now + 1e-9 {
+            self.now += STEP;
+            self.tick(STEP);
         }
     }
 
@@ -401,6 +415,7 @@ impl Pack {
 
     /// The telemetry frame for now.
     pub fn telemetry(&mut self) -> Frame {
+        self.stop_shown |= self.state == PackState::Stopping;
         let motors = std::array::from_fn(|i| self.axes[i].report());
         let telemetry = Telemetry {
             time_us: (self.now * 1e6) as u64,

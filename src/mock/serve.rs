@@ -146,7 +146,9 @@ pub async fn serve(
     let start = Instant::now();
     let mut telemetry_due = start;
     let mut tick = interval(Duration::from_millis(1));
-    tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    // A late tick is made up at once: telemetry is 1 kHz on average
+    // (docs/protocol.md), however late this machine wakes the loop.
+    tick.set_missed_tick_behavior(MissedTickBehavior::Burst);
     let mut impairer = Impairer {
         settings: impairments,
         rng: super::XorShift::new(impairments.seed),
