@@ -183,9 +183,11 @@ pub async fn serve(
                         } else {
                             let to = p.peer().flatten();
                             replies.push((p.telemetry(), to));
-                            // On schedule, or a period from now after a stall.
+                            // On schedule: a late frame is made up by the
+                            // next ticks (the line's budget still holds on
+                            // serial), but not a long stall's worth.
                             telemetry_due += pacing.period;
-                            if telemetry_due <= now {
+                            if telemetry_due + 10 * pacing.period <= now {
                                 telemetry_due = now + pacing.period;
                             }
                         }
