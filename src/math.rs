@@ -102,6 +102,29 @@ pub fn so3_left_jacobian(w: &Vec3) -> Mat3 {
 }
 
 /// Degrees to radians, for values that come from files and the command line.
+/// The angle between two vectors, rad, as atan2 of the cross and dot
+/// products: exact to rounding at every angle, where the dot product alone
+/// (acos, or nalgebra's `angle`) has a floor of about 1.5e-8 rad near zero.
+pub fn angle_between(a: &Vec3, b: &Vec3) -> f64 {
+    a.cross(b).norm().atan2(a.dot(b))
+}
+
+/// The rotation vector (axis times angle, rad) that turns direction `a` onto
+/// `b` by the shortest way, its angle by `angle_between`; `None` when they are
+/// opposite (any perpendicular axis would do) or either is zero.
+pub fn tilt_between(a: &Vec3, b: &Vec3) -> Option<Vec3> {
+    let cross = a.cross(b);
+    let sin = cross.norm();
+    let angle = sin.atan2(a.dot(b));
+    if sin > 0.0 {
+        Some(cross * (angle / sin))
+    } else if a.dot(b) > 0.0 {
+        Some(Vec3::zeros())
+    } else {
+        None
+    }
+}
+
 pub fn rad(degrees: f64) -> f64 {
     degrees.to_radians()
 }
@@ -113,6 +136,28 @@ pub fn deg(radians: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn small_angles_between_directions_are_exact() {
+        // 1e-9 rad apart: the dot product's rounding floor (sqrt(2 eps), about
+        // 1.5e-8 rad) hides this; atan2 of the cross and dot products does not.
+        let a = Vec3::z();
+        let b = Vec3::new(1e-9_f64.sin(), 0.0, 1e-9_f64.cos());
+        assert!((angle_between(&a, &b) - 1e-9).abs() < 1e-22);
+        // Through the dot product the same angle is lost in rounding.
+        assert!((a.angle(&b) - 1e-9).abs() > 1e-10, "nalgebra's angle: {}", a.angle(&b));
+        let w = tilt_between(&a, &b).expect("not opposite");
+        assert!((w - Vec3::new(0.0, 1e-9, 0.0)).norm() < 1e-22);
+        // Turning a by the tilt gives b.
+        let turned = Rotation::from_scaled_axis(w) * a;
+        assert!((turned - b).norm() < 1e-15);
+        // A larger, general case against the closed form.
+        let c = Vec3::new(1.0, 2.0, 2.0) / 3.0;
+        assert!((angle_between(&a, &c) - (2.0f64 / 3.0).acos()).abs() < 1e-15);
+        assert_eq!(tilt_between(&a, &a), Some(Vec3::zeros()));
+        assert_eq!(tilt_between(&a, &-a), None);
+    }
+
     use super::*;
     use approx::assert_relative_eq;
 

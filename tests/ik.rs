@@ -186,6 +186,33 @@ fn axis_mode_leaves_the_roll_free() {
     assert!((reached.rotation * Vec3::z()).angle(&(pose.rotation * Vec3::z())) < 1e-8);
 }
 
+/// Axis-mode targets around a circle with a tilted tool axis, each solved from
+/// the last: every one is reached to 1e-8 rad. (The review saw about one step
+/// in thirty of such a path refused, the axis error measured through the dot
+/// product, whose rounding floor is about 1.5e-8 rad: see
+/// `math::angle_between`. This circle passed with the old measure too; it
+/// guards the new one.)
+#[test]
+fn axis_mode_reaches_every_step_of_a_tilted_circle() {
+    let profile = profile();
+    let arm = profile.arm("left").expect("left");
+    let settings = Settings::new(&profile);
+    let mut shape = working_shape(&profile);
+    let start = tool_pose(arm, &shape);
+    let centre = start.translation.vector;
+    // The working shape's own tool axis: tilted from every frame axis.
+    let axis = start.rotation * Vec3::z();
+    let (u, v) = (axis.cross(&Vec3::x()).normalize(), axis.cross(&axis.cross(&Vec3::x())).normalize());
+    for i in 0..=120 {
+        let a = 2.0 * PI * f64::from(i) / 120.0;
+        let position = centre + (u * a.cos() + v * a.sin() - u) * 3.0;
+        let target = Target::with_axis(position, axis).expect("an axis");
+        let solution = solve(&request(&profile, arm, shape, target, Mode::Axis), None, &settings);
+        assert_reached(&solution);
+        shape = solution.shape;
+    }
+}
+
 /// A working shape for the left arm, inside its limits, its tool between the arms
 /// (x = -5 mm), chosen where the pose Jacobian is well conditioned: a continuum
 /// arm rolls its tool only by combining bends, so at many shapes a fixed

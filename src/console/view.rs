@@ -353,7 +353,7 @@ fn tip_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, bo
             let mm = (measured - target.position).norm();
             let angle = match state.mode {
                 Mode::Pose => deg((target.rotation.inverse() * pose.rotation).angle()),
-                _ => deg(axis.angle(&target.axis())),
+                _ => deg(crate::math::angle_between(&axis, &target.axis())),
             };
             let style = if mm > 1.0 || fit > 0.5 { theme.warn() } else { Style::new() };
             lines.push(Line::styled(format!("error   {mm:8.3} mm {angle:7.3} deg   cables fit to {fit:.3} mm"), style));

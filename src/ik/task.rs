@@ -64,8 +64,8 @@ pub(super) fn task(mode: Mode, arm: &Arm, shape: &ArmShape, target: &Target, sca
             // Only the two rotations that tilt the tool axis; its roll is free.
             let axis = tool.rotation * Vec3::z();
             let wanted = target.axis();
-            let w = Rotation::rotation_between(&axis, &wanted)
-                .map_or_else(|| tool.rotation * Vec3::x() * std::f64::consts::PI, |r| r.scaled_axis());
+            let w = crate::math::tilt_between(&axis, &wanted)
+                .unwrap_or_else(|| tool.rotation * Vec3::x() * std::f64::consts::PI);
             jacobian.fixed_rows_mut::<3>(0).copy_from(&j_position);
             error.fixed_rows_mut::<3>(0).copy_from(&position_error);
             for (row, basis) in [(3, tool.rotation * Vec3::x()), (4, tool.rotation * Vec3::y())] {

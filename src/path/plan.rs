@@ -457,7 +457,8 @@ impl Run<'_, '_> {
             let f = j as f64 / n as f64;
             let pose = tool_pose(profile_arm, &lerp(&a.shape, &b.shape, f));
             let off = distance_to_segment(pose.translation.vector, a.target.position, b.target.position);
-            let axis_off = rules.cut_axis.map_or(0.0, |keep| deg((pose.rotation * Vec3::z()).angle(&keep)));
+            let axis_off =
+                rules.cut_axis.map_or(0.0, |keep| deg(crate::math::angle_between(&(pose.rotation * Vec3::z()), &keep)));
             off > rules.tolerance || axis_off > 0.5 * CUT_AXIS_LIMIT_DEG
         });
         if !strays || depth >= self.planner.max_depth {
@@ -692,7 +693,7 @@ impl Run<'_, '_> {
                 }
             }
             if let Some(keep) = rules.cut_axis {
-                let off = deg(tip_axis.angle(&keep));
+                let off = deg(crate::math::angle_between(&tip_axis, &keep));
                 self.plan.max_cut_axis_error = self.plan.max_cut_axis_error.max(off);
                 if off > CUT_AXIS_LIMIT_DEG {
                     let why = format!(
