@@ -9,6 +9,9 @@
 //! on UDP loopback where addresses and real time matter; against the
 //! `tendon mock` process where the binary itself is the subject.
 
+#[path = "common/version1.rs"]
+mod version1;
+
 use proptest::prelude::*;
 use std::collections::BTreeMap;
 use std::io::BufRead;
@@ -28,6 +31,7 @@ use tendon::mock::serve::{Impairments, PackWire, spawn};
 use tendon::mock::{Pack, PackConfig};
 use tendon::profile::Profile;
 use tokio::net::UdpSocket;
+use version1::version_1;
 
 /// The tests on real sockets and real time, one at a time (the machine is shared).
 static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
@@ -223,24 +227,7 @@ fn counts(pairs: &[(&str, u64)]) -> BTreeMap<String, u64> {
 
 #[test]
 fn forged_frames_signed_with_another_key_move_nothing() {
-    let key = key();
-    let mut scene = Scene::armed(Pack::new(config()).with_key(&key), &key);
-    let forger = Signer::new(&Key::random().expect("randomness"));
-    let session = scene.console.session.id().expect("a session");
-    let mut sequence = 1_000;
-    scene.run(0.1, |_| {
-        sequence += 1;
-        vec![
-            // A session of its own, a move and a disarm in the console's, from
-            // a new address and from the console's own.
-            (signed(&Frame { session: 0, sequence: 0, message: Message::Hello { nonce: 7 } }, &forger), INTRUDER),
-            (signed(&Frame { session, sequence, message: setpoint(far()) }, &forger), CONSOLE),
-            (signed(&Frame { session, sequence, message: Message::command(Command::Disable, 0) }, &forger), CONSOLE),
-        ]
-    });
-    assert_eq!(scene.refused(), counts(&[("BadSignature", 300)]));
-    scene.assert_unmoved();
-    assert_eq!(scene.pack.state, PackState::Armed);
+    refused_when_signed_with(&Signer::new(&Key::random().expect("randomness")));
 }
 
 #[test]
@@ -353,19 +340,6 @@ fn a_whole_captured_session_replayed_later_moves_nothing() {
     assert_eq!(scene.pack.state, PackState::Idle);
 }
 
-/// A frame laid out by hand from version 1's document: magic, version 1,
-/// type, reserved, u32 sequence, u16 payload length, payload, CRC-32 over all
-/// of it; 14 bytes around the payload, no session, no signature.
-fn version_1(kind: u8, sequence: u32, payload: &[u8]) -> Vec<u8> {
-    let mut raw = vec![0x54, 1, kind, 0];
-    raw.extend_from_slice(&sequence.to_le_bytes());
-    raw.extend_from_slice(&(payload.len() as u16).to_le_bytes());
-    raw.extend_from_slice(payload);
-    let crc = CRC.checksum(&raw);
-    raw.extend_from_slice(&crc.to_le_bytes());
-    raw
-}
-
 #[test]
 fn version_1_frames_are_refused_as_version_1() {
     let key = key();
@@ -393,21 +367,29 @@ fn version_1_frames_are_refused_as_version_1() {
 
 #[test]
 fn unauthenticated_frames_to_a_keyed_pack_are_refused() {
+    refused_when_signed_with(&Signer::unauthenticated());
+}
+
+/// A keyed, armed pack sent frames signed with `wrong` for 100 ms: a session
+/// of their own from a new address, a move and a disarm in the console's
+/// session from the console's own. Every one is refused for its signature,
+/// and nothing moves.
+fn refused_when_signed_with(wrong: &Signer) {
     let key = key();
     let mut scene = Scene::armed(Pack::new(config()).with_key(&key), &key);
-    let zero = Signer::unauthenticated();
     let session = scene.console.session.id().expect("a session");
     let mut sequence = 1_000;
     scene.run(0.1, |_| {
         sequence += 1;
         vec![
-            (signed(&Frame { session: 0, sequence: 0, message: Message::Hello { nonce: 1 } }, &zero), INTRUDER),
-            (signed(&Frame { session, sequence, message: setpoint(far()) }, &zero), CONSOLE),
-            (signed(&Frame { session, sequence, message: Message::command(Command::QuickStop, 0) }, &zero), CONSOLE),
+            (signed(&Frame { session: 0, sequence: 0, message: Message::Hello { nonce: 7 } }, wrong), INTRUDER),
+            (signed(&Frame { session, sequence, message: setpoint(far()) }, wrong), CONSOLE),
+            (signed(&Frame { session, sequence, message: Message::command(Command::Disable, 0) }, wrong), CONSOLE),
         ]
     });
     assert_eq!(scene.refused(), counts(&[("BadSignature", 300)]));
     scene.assert_unmoved();
+    assert_eq!(scene.pack.state, PackState::Armed);
 }
 
 #[test]

@@ -3,6 +3,9 @@
 //! frame. (What each end does with a valid frame, sessions and replays, is
 //! `tests/auth.rs`.)
 
+#[path = "common/version1.rs"]
+mod version1;
+
 use proptest::prelude::*;
 use tendon::link::auth::{Key, Signer, TAG};
 use tendon::link::framing::{SerialDecoder, encode_serial};
@@ -10,6 +13,7 @@ use tendon::link::protocol::{
     CRC, Command, Frame, FrameError, MOTORS, Message, MotorReport, MotorState, OVERHEAD, PackState, Reply,
     SEQUENCE_MAX, Setpoint, Telemetry, decode, encode, errors,
 };
+use version1::version_1;
 
 fn motor_state() -> impl Strategy<Value = MotorState> {
     prop::sample::select(vec![
@@ -188,19 +192,6 @@ proptest! {
         prop_assert_eq!(good, frames);
         prop_assert!(bad <= usize::from(!noise.is_empty()));
     }
-}
-
-/// A version 1 frame, laid out by hand from version 1's document: magic,
-/// version 1, type, reserved, u32 sequence, u16 payload length, payload, and
-/// the CRC-32 over all of it (14 bytes around the payload, no signature).
-fn version_1(kind: u8, sequence: u32, payload: &[u8]) -> Vec<u8> {
-    let mut raw = vec![0x54, 1, kind, 0];
-    raw.extend_from_slice(&sequence.to_le_bytes());
-    raw.extend_from_slice(&(payload.len() as u16).to_le_bytes());
-    raw.extend_from_slice(payload);
-    let crc = CRC.checksum(&raw);
-    raw.extend_from_slice(&crc.to_le_bytes());
-    raw
 }
 
 #[test]

@@ -374,7 +374,9 @@ fn cable_travel_limit_is_respected_and_named() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(32))]
+    // About a quarter of the starts touch the obstacle and are skipped: room
+    // for that at any number of cases (PROPTEST_CASES raises the 32).
+    #![proptest_config(ProptestConfig { max_global_rejects: 1 << 20, ..ProptestConfig::with_cases(32) })]
 
     /// Whatever is asked, the answer is inside every limit and clear of the other arm.
     #[test]

@@ -77,6 +77,17 @@ fn examples() -> Vec<(&'static str, Frame)> {
     ]
 }
 
+/// The message table of docs/protocol.md: each example's type and payload bytes.
+const DOCUMENTED_TYPES: [(&str, u8, u64); 7] = [
+    ("setpoint", 0x01, 88),
+    ("command", 0x02, 4),
+    ("heartbeat", 0x03, 8),
+    ("hello", 0x04, 8),
+    ("telemetry", 0x10, 328),
+    ("ack", 0x11, 12),
+    ("welcome", 0x12, 16),
+];
+
 fn hex(bytes: &[u8]) -> String {
     bytes
         .chunks(16)
@@ -109,6 +120,15 @@ fn every_example_in_the_document_is_byte_exact() {
             missing.push(name);
             continue;
         };
+        // The header read at the document's offsets, not by the decoder: magic,
+        // version, type, session (4..12), sequence (12..18, 48 bits), payload
+        // length (18..20) as the message table gives it, 40 bytes around it.
+        let (kind, payload) =
+            DOCUMENTED_TYPES.iter().find(|(n, _, _)| *n == name).map(|&(_, k, p)| (k, p)).expect("a type");
+        assert_eq!(doc[..3], [0x54, 2, kind], "example {name}: magic, version, type");
+        let le = |range: std::ops::Range<usize>| doc[range].iter().rev().fold(0u64, |v, &b| v << 8 | u64::from(b));
+        assert_eq!((le(4..12), le(12..18)), (frame.session, frame.sequence), "example {name}: session, sequence");
+        assert_eq!((le(18..20), doc.len()), (payload, 40 + payload as usize), "example {name}: length");
         assert_eq!(hex(&doc), hex(&bytes), "example {name}: the document's bytes differ from the encoder's");
         assert_eq!(decode(&doc, &signer), Ok(frame), "example {name} decodes to what the document says");
         // The CRC and the signature, recomputed from the document's rules alone.

@@ -632,7 +632,6 @@ impl Controller {
     fn welcome(&mut self, limits: [u8; 8]) {
         let differ = limits != self.limits;
         self.console.link.limits_differ = differ;
-        self.console.link.session = self.link.session();
         tracing::info!(session = ?self.link.session(), limits_differ = differ, "session started");
         if differ {
             self.console.say(

@@ -123,10 +123,6 @@ impl Line {
         Line { baud, free_at: None }
     }
 
-    pub fn baud(&self) -> u32 {
-        self.baud
-    }
-
     /// How long `bytes` take on this line.
     pub fn time(&self, bytes: usize) -> Duration {
         transfer_time(bytes, self.baud)

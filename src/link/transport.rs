@@ -204,12 +204,15 @@ impl Link {
     /// A serial link with no rate limit: for a pseudo-terminal, which
     /// enforces none. Nothing is paced.
     pub fn serial(stream: SerialStream, key: &Key) -> Link {
-        Link::new(Wire::Serial { stream, decoder: SerialDecoder::new(), ready: VecDeque::new(), line: None }, key)
+        Link::serial_line(stream, key, None)
     }
 
     /// A serial link at `baud`: setpoints are paced to the line (see `send`).
     pub fn serial_at(stream: SerialStream, key: &Key, baud: u32) -> Link {
-        let line = Some(Line::new(baud));
+        Link::serial_line(stream, key, Some(Line::new(baud)))
+    }
+
+    fn serial_line(stream: SerialStream, key: &Key, line: Option<Line>) -> Link {
         Link::new(Wire::Serial { stream, decoder: SerialDecoder::new(), ready: VecDeque::new(), line }, key)
     }
 
@@ -268,11 +271,16 @@ impl Link {
         let silent = self.last_received.is_none_or(|t| now.duration_since(t) > self.resync_after);
         let hello_due = self.hello_at.is_none_or(|t| now.duration_since(t) >= HELLO_EVERY);
         if (self.session.id().is_none() || silent) && hello_due {
-            self.hello_at = Some(now);
-            let hello = self.session.hello();
-            self.write(&hello).await?;
+            self.hello(now).await?;
         }
         Ok(())
+    }
+
+    /// A hello with a fresh nonce, now.
+    async fn hello(&mut self, now: Instant) -> Result<(), LinkError> {
+        self.hello_at = Some(now);
+        let hello = self.session.hello();
+        self.write(&hello).await
     }
 
     /// Say hello until the pack's welcome starts a session, for at most
@@ -285,9 +293,7 @@ impl Link {
             if now >= deadline {
                 return Err(LinkError::NoWelcome { after: within });
             }
-            self.hello_at = Some(now);
-            let hello = self.session.hello();
-            self.write(&hello).await?;
+            self.hello(now).await?;
             let wait = HELLO_EVERY.min(deadline - now);
             let until = now + wait;
             while self.session.id().is_none() && Instant::now() < until {

@@ -72,6 +72,7 @@ impl PackConfig {
     /// the profile's (the console plans within 97% of them), a 5 ms loop, a
     /// following limit of 2 mm of cable, 1 count of encoder noise.
     pub fn from_profile(profile: &Profile) -> Self {
+        let limits = Limits::from_profile(profile);
         let axes = std::array::from_fn(|i| {
             let id = (i + 1) as u8;
             let Some(m) = profile.motor(id) else {
@@ -90,17 +91,14 @@ impl PackConfig {
                 };
             };
             let per_mm = m.counts_per_mm().abs();
-            // Rounded towards zero, as the protocol says: each end inside the travel in mm.
-            let (low, high) = m.travel_counts();
-            let fit = |c: i64| c.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32;
-            let travel = [fit(low), fit(high)];
             let contact = profile.gripper.as_ref().filter(|g| g.motor == id).map(|g| Contact {
                 // The object sits 80% of the way from open to closed.
                 at: m.counts(g.open + 0.8 * (g.closed - g.open)) as i32,
                 closing: (m.counts(g.closed) - m.counts(g.open)).signum() as f64,
             });
             AxisModel {
-                travel,
+                // In the wire's units, rounded towards zero: the travel the pack enforces.
+                travel: limits.motors[i].travel,
                 max_speed: m.speed_limit * per_mm,
                 max_accel: m.accel_limit * per_mm,
                 lag: 0.005,
@@ -115,7 +113,7 @@ impl PackConfig {
         });
         let (spindle_max_rpm, spindle_accel) =
             profile.spindle.as_ref().map_or((0.0, 0.0), |s| (s.max_rpm, s.accel_rpm_s));
-        PackConfig { axes, spindle_max_rpm, spindle_accel, limits: Limits::from_profile(profile) }
+        PackConfig { axes, spindle_max_rpm, spindle_accel, limits }
     }
 }
 

@@ -157,6 +157,8 @@ pub async fn serve(
     };
     let mut serial = SerialDecoder::new();
     let mut datagram = vec![0u8; 2048];
+    // The pack's key is fixed once it serves: its signer, taken once.
+    let signer = pack.lock().map_err(|_| std::io::Error::other("mock pack state poisoned"))?.signer().clone();
     loop {
         tokio::select! {
             _ = tick.tick() => {
@@ -165,7 +167,7 @@ pub async fn serve(
                 // Each frame with where it goes: a reply back to the frame it
                 // answers (a welcome to its hello's address), telemetry to the session's.
                 let mut replies: Vec<(Frame, Option<SocketAddr>)> = Vec::new();
-                let signer = {
+                {
                     let mut p = pack.lock().map_err(|_| std::io::Error::other("mock pack state poisoned"))?;
                     let inbound = Impairer::due(&mut impairer.inbound, now);
                     let muted = p.muted;
@@ -192,8 +194,7 @@ pub async fn serve(
                             }
                         }
                     }
-                    p.signer().clone()
-                };
+                }
                 // Encoded for the wire before the impairments, so that corruption
                 // hits the bytes that travel (on serial, COBS and its delimiter too).
                 for (frame, to) in replies {
