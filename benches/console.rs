@@ -13,7 +13,7 @@ use tendon::console::state::{Console, Effect};
 use tendon::console::view::{Theme, draw};
 use tendon::link::protocol::{Frame, Message};
 use tendon::link::session::ConsoleSession;
-use tendon::mock::{Pack, PackConfig};
+use tendon::pack::{Pack, PackConfig};
 use tendon::profile::Profile;
 
 /// Deliver the console's effects: commands to the pack (acknowledged back),

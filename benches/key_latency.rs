@@ -20,7 +20,7 @@ use tendon::console::state::Console;
 use tendon::link::auth::Key;
 use tendon::link::protocol::{MOTORS, Message, decode, encode};
 use tendon::link::transport::{Address, Link};
-use tendon::mock::{Pack, PackConfig};
+use tendon::pack::{Pack, PackConfig};
 use tendon::profile::Profile;
 use tokio::net::UdpSocket;
 use tokio::sync::mpsc;

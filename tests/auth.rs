@@ -27,8 +27,8 @@ use tendon::link::protocol::{
 use tendon::link::session::{Admitted, ConsoleSession, PackSession, PackView, Peer};
 use tendon::link::stats::LinkStats;
 use tendon::link::transport::Link;
-use tendon::mock::serve::{Impairments, PackWire, spawn};
-use tendon::mock::{Pack, PackConfig};
+use tendon::pack::serve::{Impairments, PackWire, spawn};
+use tendon::pack::{Pack, PackConfig};
 use tendon::profile::Profile;
 use tokio::net::UdpSocket;
 use version1::version_1;
@@ -199,7 +199,7 @@ impl Scene {
     /// the console, whose link takes the pack's telemetry, the same as the twin's.
     fn assert_unmoved(&mut self) {
         assert_eq!(self.pack.state, self.twin.state);
-        for (i, (a, b)) in self.pack.axes.iter().zip(&self.twin.axes).enumerate() {
+        for (i, (a, b)) in self.pack.bus.axes.iter().zip(&self.twin.bus.axes).enumerate() {
             assert_eq!(
                 (a.position(), a.target, a.state, a.errors),
                 (b.position(), b.target, b.state, b.errors),
@@ -261,7 +261,7 @@ fn an_altered_frame_is_caught_by_the_signature_when_its_crc_is_made_good() {
     );
     // None used up the frame's sequence: the frame itself is still taken.
     scene.both(&moving);
-    assert_eq!(scene.pack.axes[0].target, far()[0]);
+    assert_eq!(scene.pack.bus.axes[0].target, far()[0]);
     scene.step();
     scene.run(0.05, |_| Vec::new());
     scene.assert_unmoved();
@@ -281,7 +281,7 @@ fn reordered_frames_are_stale_and_the_older_one_is_not_applied() {
     }
     assert_eq!(scene.refused(), counts(&[("Stale", 100)]));
     scene.assert_unmoved();
-    assert!(scene.pack.axes.iter().all(|a| a.target == 0));
+    assert!(scene.pack.bus.axes.iter().all(|a| a.target == 0));
 }
 
 #[test]
@@ -316,7 +316,7 @@ fn a_whole_captured_session_replayed_later_moves_nothing() {
         pack.receive(&bytes, first.from, t);
         pack.step(t);
     }
-    assert!(pack.axes[0].position() > 1000, "it moved: {}", pack.axes[0].position());
+    assert!(pack.bus.axes[0].position() > 1000, "it moved: {}", pack.bus.axes[0].position());
     // It stops without a word; the watchdog stops the pack.
     pack.step(t + 1.0);
     assert_eq!(pack.state, PackState::Fault);
@@ -749,7 +749,7 @@ async fn a_replayed_heartbeat_does_not_hold_off_the_watchdog() {
     let pack = running.pack.lock().expect("pack");
     assert!(replays >= 40, "{replays} replays");
     assert_eq!((pack.stats.stale, pack.stats.error_total()), (replays, replays));
-    assert!(pack.axes.iter().all(|a| a.errors & tendon::link::protocol::errors::WATCHDOG != 0));
+    assert!(pack.bus.axes.iter().all(|a| a.errors & tendon::link::protocol::errors::WATCHDOG != 0));
 }
 
 // The `tendon` binary.

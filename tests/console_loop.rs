@@ -9,8 +9,8 @@ use common::live::Live;
 use crossterm::event::{KeyCode, KeyModifiers};
 use std::time::{Duration, Instant};
 use tendon::link::protocol::PackState;
-use tendon::mock::serve::{Impairments, in_process};
-use tendon::mock::{Pack, PackConfig};
+use tendon::pack::serve::{Impairments, in_process};
+use tendon::pack::{Pack, PackConfig};
 use tendon::profile::Profile;
 use tendon::record::Record;
 

@@ -12,8 +12,8 @@ use tendon::link::protocol::{Frame, MOTORS, Message, MotorReport, MotorState, Pa
 use tendon::link::session::{Admitted, PackSession, PackView};
 use tendon::link::stats::LinkStats;
 use tendon::link::transport::{Address, Link};
-use tendon::mock::serve::{Impairments, in_process};
-use tendon::mock::{Pack, PackConfig, XorShift};
+use tendon::pack::serve::{Impairments, in_process};
+use tendon::pack::{Pack, PackConfig, XorShift};
 use tendon::profile::Profile;
 use tokio::net::UdpSocket;
 
@@ -50,15 +50,15 @@ async fn a_link_lost_mid_cut_halts_disarms_and_nothing_moves_until_rearmed() {
     {
         let pack = running.pack.lock().expect("pack");
         assert_ne!(pack.state, PackState::Armed);
-        assert!(pack.axes.iter().all(|a| a.at_rest()), "motors still moving");
+        assert!(pack.bus.axes.iter().all(|a| a.at_rest()), "motors still moving");
     }
 
     // The link comes back: nothing moves until the operator re-arms and the
     // position check passes.
     running.pack.lock().expect("pack").muted = false;
     live.until("telemetry again", 2.0, |c| !c.link_lost).await;
-    let at = |running: &tendon::mock::serve::Running| -> Vec<i32> {
-        running.pack.lock().expect("pack").axes.iter().map(|a| a.position()).collect()
+    let at = |running: &tendon::pack::serve::Running| -> Vec<i32> {
+        running.pack.lock().expect("pack").bus.axes.iter().map(|a| a.position()).collect()
     };
     let held = at(&running);
     live.for_a_while(0.5, |c| assert!(!c.armed, "armed with no key pressed")).await;

@@ -5,8 +5,8 @@ use std::time::Duration;
 use tendon::link::auth::Key;
 use tendon::link::protocol::{Command, Frame, MOTION_ENABLED, MOTORS, Message, PackState, Reply, Setpoint, Telemetry};
 use tendon::link::transport::Link;
-use tendon::mock::serve::{Impairments, PackWire, in_process, spawn};
-use tendon::mock::{Pack, PackConfig};
+use tendon::pack::serve::{Impairments, PackWire, in_process, spawn};
+use tendon::pack::{Pack, PackConfig};
 use tendon::profile::Profile;
 use tokio::net::UdpSocket;
 use tokio::time::{Instant, MissedTickBehavior, interval};
@@ -340,7 +340,7 @@ async fn connect_mock_starts_an_in_process_pack() {
     let profile = Profile::builtin().expect("valid");
     let key = key();
     let (mut link, running) =
-        tendon::mock::serve::connect(&"mock".parse().expect("address"), &profile, &key).await.expect("connect");
+        tendon::pack::serve::connect(&"mock".parse().expect("address"), &profile, &key).await.expect("connect");
     assert!(running.is_some());
     // Before the welcome nothing but a hello goes out: the message is not sent.
     assert_eq!(link.send(Message::Heartbeat { time_us: 0 }).await.expect("sent"), None);
@@ -352,7 +352,7 @@ async fn connect_mock_starts_an_in_process_pack() {
     assert_eq!(link.pack_limits(), Some(limits));
     assert_eq!(command(&mut link, Command::Enable).await, Reply::Accepted);
     let refused =
-        tendon::mock::serve::connect(&"serial:/nonexistent/tty@9600".parse().expect("address"), &profile, &key).await;
+        tendon::pack::serve::connect(&"serial:/nonexistent/tty@9600".parse().expect("address"), &profile, &key).await;
     assert!(refused.err().is_some_and(|e| e.to_string().contains("cannot open serial:/nonexistent/tty@9600")));
 }
 

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use tendon::link::auth::{Key, Signer};
 use tendon::link::protocol::{Message, PackState, decode, encode, errors};
 use tendon::link::transport::{Channel, Link};
-use tendon::mock::{Pack, PackConfig};
+use tendon::pack::{Pack, PackConfig};
 use tendon::profile::Profile;
 
 /// A pack on the far end of `channel`, stepped at 1 kHz by a thread of its own.
@@ -116,7 +116,8 @@ async fn a_link_lost_on_the_way_back_stops_feeding_the_watchdog() {
     // The link counts as lost after 250 ms; the watchdog fires 100 ms after
     // the last setpoint: well within a second on a loaded machine.
     until_pack(&pack, Duration::from_secs(2), |s| s == PackState::Fault).await;
-    let watchdog = pack.pack.lock().map(|p| p.axes.iter().all(|a| a.errors & errors::WATCHDOG != 0)).unwrap_or(false);
+    let watchdog =
+        pack.pack.lock().map(|p| p.bus.axes.iter().all(|a| a.errors & errors::WATCHDOG != 0)).unwrap_or(false);
     assert!(watchdog, "every motor carries its watchdog bit");
     live.quit().await;
 }

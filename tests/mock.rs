@@ -9,7 +9,7 @@ use tendon::link::protocol::{
     Command, Frame, MOTION_ENABLED, MOTORS, Message, MotorState, PackState, Reply, Setpoint, Telemetry, encode, errors,
 };
 use tendon::link::session::ConsoleSession;
-use tendon::mock::{Pack, PackConfig};
+use tendon::pack::{Pack, PackConfig};
 use tendon::profile::{BUILTIN_TEXT, Profile};
 
 /// A console without a wire: its session with the pack starts (hello,
@@ -124,9 +124,9 @@ fn an_enabled_axis_follows_its_setpoint_within_its_limits() {
     let mut console = Console::default();
     assert_eq!(console.command(&mut pack, Command::Enable, 0, 0.0), Reply::Accepted);
     assert_eq!(pack.state, PackState::Armed);
-    let max_speed = pack.axes[0].model.max_speed;
+    let max_speed = pack.bus.axes[0].model.max_speed;
     let mut goal = [0; MOTORS];
-    let far = pack.axes[0].model.travel[1] / 2;
+    let far = pack.bus.axes[0].model.travel[1] / 2;
     goal[0] = far;
     // The speed never exceeds the limit on the way.
     let mut t = 0.0;
@@ -152,7 +152,7 @@ fn a_setpoint_outside_travel_is_not_applied_and_is_flagged() {
     let mut pack = pack();
     let mut console = Console::default();
     console.command(&mut pack, Command::Enable, 0, 0.0);
-    let beyond = pack.axes[3].model.travel[1] + 1;
+    let beyond = pack.bus.axes[3].model.travel[1] + 1;
     let mut goal = [0; MOTORS];
     goal[3] = beyond;
     drive(&mut pack, &mut console, goal, 0.0, 0.2);
@@ -168,7 +168,7 @@ fn the_watchdog_stops_the_pack_100_ms_after_the_last_setpoint() {
     let mut console = Console::default();
     console.command(&mut pack, Command::Enable, 0, 0.0);
     let mut goal = [0; MOTORS];
-    goal[0] = pack.axes[0].model.travel[1];
+    goal[0] = pack.bus.axes[0].model.travel[1];
     let silent_from = drive(&mut pack, &mut console, goal, 0.0, 0.3);
     // The console goes silent while motor 1 is moving.
     let mut t = silent_from;
@@ -182,8 +182,8 @@ fn the_watchdog_stops_the_pack_100_ms_after_the_last_setpoint() {
     // speed v takes v / a, and ends in fault with the watchdog bit on every motor.
     let braking = telemetry(&mut pack);
     assert_eq!((braking.state, braking.motors[0].state), (PackState::Stopping, MotorState::QuickStop));
-    let (v, a) = (f64::from(braking.motors[0].velocity.abs()), pack.axes[0].model.max_accel);
-    assert!(v > 0.5 * pack.axes[0].model.max_speed, "motor 1 at {v} counts/s when the watchdog fired");
+    let (v, a) = (f64::from(braking.motors[0].velocity.abs()), pack.bus.axes[0].model.max_accel);
+    assert!(v > 0.5 * pack.bus.axes[0].model.max_speed, "motor 1 at {v} counts/s when the watchdog fired");
     let braking_from = t;
     while pack.state == PackState::Stopping && t < silent_from + 2.0 {
         t += 0.001;
@@ -252,7 +252,7 @@ fn commands_follow_the_state_machine() {
     assert_eq!(c.command(&mut pack, Command::QuickStop, 0, 0.0), Reply::Accepted);
     pack.step(0.5);
     assert_eq!(pack.state, PackState::Idle);
-    assert!(pack.axes.iter().all(|a| a.state == MotorState::Disabled));
+    assert!(pack.bus.axes.iter().all(|a| a.state == MotorState::Disabled));
 }
 
 #[test]
@@ -260,7 +260,7 @@ fn the_spindle_ramps_and_the_gripper_stops_at_its_object() {
     let mut pack = pack();
     let mut c = Console::default();
     c.command(&mut pack, Command::Enable, 0, 0.0);
-    let gripper = pack.axes[18].model;
+    let gripper = pack.bus.axes[18].model;
     let contact = gripper.contact.expect("motor 19 is the gripper").at;
     let mut goal = [0; MOTORS];
     goal[18] = gripper.travel[1];
@@ -339,7 +339,7 @@ fn only_setpoints_and_heartbeats_feed_the_watchdog() {
         pack.step(t);
     }
     assert_ne!(pack.state, PackState::Armed);
-    assert!(pack.axes.iter().all(|a| a.errors & errors::WATCHDOG != 0));
+    assert!(pack.bus.axes.iter().all(|a| a.errors & errors::WATCHDOG != 0));
 }
 
 #[test]
@@ -348,7 +348,7 @@ fn a_setpoint_without_the_motion_bit_brakes_to_a_hold() {
     let mut c = Console::default();
     c.command(&mut pack, Command::Enable, 0, 0.0);
     let mut goal = [0; MOTORS];
-    goal[0] = pack.axes[0].model.travel[1];
+    goal[0] = pack.bus.axes[0].model.travel[1];
     let t = drive(&mut pack, &mut c, goal, 0.0, 0.3);
     let moving = telemetry(&mut pack).motors[0];
     assert!(moving.velocity > 1000, "not moving: {}", moving.velocity);
@@ -363,7 +363,7 @@ fn a_setpoint_without_the_motion_bit_brakes_to_a_hold() {
     }
     let held = telemetry(&mut pack).motors[0];
     let v = f64::from(moving.velocity);
-    let braking = v * v / (2.0 * pack.axes[0].model.max_accel);
+    let braking = v * v / (2.0 * pack.bus.axes[0].model.max_accel);
     assert!(
         f64::from(held.position - moving.position) <= braking + 50.0,
         "ran on from {} at {} to {} (braking {braking})",
@@ -513,7 +513,7 @@ fn a_stop_at_speed_decelerates_at_the_accel_limit_and_shows_stopping() {
         let mut c = Console::default();
         c.command(&mut pack, Command::Enable, 0, 0.0);
         let mut goal = [0; MOTORS];
-        goal[0] = pack.axes[0].model.travel[1];
+        goal[0] = pack.bus.axes[0].model.travel[1];
         let t = drive(&mut pack, &mut c, goal, 0.0, 0.5);
         let (_, log) = if watchdog {
             silence(&mut pack, t, 0.5)
@@ -583,8 +583,8 @@ fn one_motors_fault_stops_the_others_at_their_limit_and_disables_them() {
     let mut c = Console::default();
     c.command(&mut pack, Command::Enable, 0, 0.0);
     let mut goal = [0; MOTORS];
-    goal[0] = pack.axes[0].model.travel[1];
-    goal[3] = pack.axes[3].model.travel[0];
+    goal[0] = pack.bus.axes[0].model.travel[1];
+    goal[3] = pack.bus.axes[3].model.travel[0];
     let t = drive(&mut pack, &mut c, goal, 0.0, 0.5);
     // Motor 4 fails at speed; the console goes on sending.
     pack.inject(3, errors::OVER_CURRENT);
@@ -618,7 +618,7 @@ fn a_disable_during_a_fault_stop_keeps_the_fault_and_during_a_quick_stop_goes_id
         let mut c = Console::default();
         c.command(&mut pack, Command::Enable, 0, 0.0);
         let mut goal = [0; MOTORS];
-        goal[0] = pack.axes[0].model.travel[1];
+        goal[0] = pack.bus.axes[0].model.travel[1];
         let mut t = drive(&mut pack, &mut c, goal, 0.0, 0.5);
         match stop {
             Stop::Watchdog => t = silence(&mut pack, t, 0.11).0,
@@ -723,8 +723,8 @@ fn the_current_is_signed_like_the_acceleration_and_the_speed() {
     c.command(&mut pack, Command::Enable, 0, 0.0);
     // Motor 1 out towards more counts, motor 2 towards fewer.
     let mut goal = [0; MOTORS];
-    goal[0] = pack.axes[0].model.travel[1];
-    goal[1] = pack.axes[1].model.travel[0];
+    goal[0] = pack.bus.axes[0].model.travel[1];
+    goal[1] = pack.bus.axes[1].model.travel[0];
     // Accelerating (full speed takes 0.1 s), then cruising.
     let (t, log) = drive_logged(&mut pack, &mut c, goal, 0.0, 0.05);
     let (_, cruise) = drive_logged(&mut pack, &mut c, goal, t, 0.5);

@@ -413,7 +413,7 @@ fn clear_fault_without_a_fault_and_steps_past_the_ends_say_so() {
 fn at_80x24_the_motor_panel_keeps_the_gripper_the_spindle_and_any_motor_in_warning() {
     let mut rig = Rig::armed();
     rig.run(0.1);
-    rig.pack.axes[16].heat_to(72.0);
+    rig.pack.bus.axes[16].heat_to(72.0);
     rig.run(0.1);
     rig.console.panel = tendon::console::state::Panel::Motors;
     // A two-row answer at the bottom leaves the panel fewer rows.

@@ -11,8 +11,8 @@ use crossterm::event::{KeyCode, KeyModifiers};
 use std::time::Instant;
 use tendon::console::sequence::RunState;
 use tendon::link::protocol::PackState;
-use tendon::mock::serve::{Impairments, in_process};
-use tendon::mock::{Pack, PackConfig};
+use tendon::pack::serve::{Impairments, in_process};
+use tendon::pack::{Pack, PackConfig};
 use tendon::profile::Profile;
 use tendon::record::Record;
 

@@ -61,7 +61,7 @@ fn column(line: &str, text: &str) -> u16 {
 /// `degrees`, cooling from there.
 fn heated(degrees: f64) -> Rig {
     let mut rig = Rig::armed();
-    rig.pack.axes[4].heat_to(degrees);
+    rig.pack.bus.axes[4].heat_to(degrees);
     rig.run(0.05);
     rig
 }
@@ -290,7 +290,7 @@ fn the_tool_and_limit_lines_fit_at_80x24_and_on_the_big_screen() {
     rig.run(0.005);
     rig.act(Action::Arm);
     rig.run(0.01);
-    rig.pack.axes[4].heat_to(72.0);
+    rig.pack.bus.axes[4].heat_to(72.0);
     rig.act(Action::SpindleToggle);
     rig.act(Action::GripperClose);
     rig.run(3.0);

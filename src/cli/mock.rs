@@ -2,8 +2,8 @@
 //! rehearsals and for testing a console over a real network or serial line.
 
 use crate::link::protocol::errors;
-use crate::mock::serve::{Impairments, PackWire, spawn};
-use crate::mock::{Pack, PackConfig};
+use crate::pack::serve::{Impairments, PackWire, spawn};
+use crate::pack::{Pack, PackConfig};
 use crate::profile::Profile;
 use anyhow::{Context, anyhow, bail};
 use clap::Args;
@@ -190,11 +190,11 @@ mod tests {
     fn an_over_temperature_from_the_command_line_heats_the_winding() {
         let (motor, bits, _) = parse_fault("5:over-temperature@0").expect("parses");
         let profile = crate::profile::Profile::builtin().expect("valid");
-        let mut pack = crate::mock::Pack::new(crate::mock::PackConfig::from_profile(&profile));
+        let mut pack = crate::pack::Pack::new(crate::pack::PackConfig::from_profile(&profile));
         pack.inject(motor, bits);
         pack.step(0.001);
-        let axis = &pack.axes[4];
-        assert!(axis.temperature() > crate::mock::TEMPERATURE_LIMIT);
+        let axis = &pack.bus.axes[4];
+        assert!(axis.temperature() > crate::pack::TEMPERATURE_LIMIT);
         assert_eq!(axis.errors, errors::OVER_TEMPERATURE);
         assert_eq!(pack.state, crate::link::protocol::PackState::Fault);
     }

@@ -277,7 +277,7 @@ pub fn run(options: Options) -> anyhow::Result<()> {
     };
     let (address, profile, key) = (options.address.clone(), options.profile.clone(), options.key.clone());
     let handle = start(console, settings, recorder.clone(), move || async move {
-        crate::mock::serve::connect(&address, &profile, &key).await.map_err(anyhow::Error::from)
+        crate::pack::serve::connect(&address, &profile, &key).await.map_err(anyhow::Error::from)
     })?;
     if let Some(path) = &options.sequence {
         handle.send(Input::Load(path.clone()));

@@ -197,7 +197,7 @@ mod tests {
     fn the_speed_of_a_jittering_tip_at_rest_reads_zero() {
         // Fits every 0.1 s at rest, each off by up to 0.1 mm on every axis.
         let mut speed = TipSpeed::default();
-        let mut noise = crate::mock::XorShift::new(7);
+        let mut noise = crate::pack::XorShift::new(7);
         for k in 0..200 {
             let jitter = Vec3::from_fn(|_, _| 0.2 * noise.uniform() - 0.1);
             speed.update(f64::from(k) * 0.1, Vec3::new(-80.0, 0.0, 578.0) + jitter);

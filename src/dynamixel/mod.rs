@@ -4,6 +4,7 @@
 //! bus cycle takes.
 
 pub mod budget;
+pub mod models;
 pub mod packet;
 pub mod servo;
 pub mod table;

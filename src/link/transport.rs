@@ -177,7 +177,7 @@ impl Link {
                 let stream = tokio_serial::new(path, *baud).open_native_async().map_err(|e| fail(e.to_string()))?;
                 Ok(Link::serial_at(stream, key, *baud))
             }
-            Address::Mock => Err(fail("the mock pack is in-process; start it with mock::spawn".into())),
+            Address::Mock => Err(fail("the mock pack is in-process; start it with pack::serve::spawn".into())),
         }
     }
 

@@ -125,6 +125,36 @@ pub enum Problem {
         segments: i64,
     },
     /// A warning level at or past the fault (or limit) it warns of.
+    UnknownServoModel {
+        name: String,
+        known: Vec<String>,
+    },
+    DuplicateServoId {
+        id: i64,
+    },
+    MotorWithoutServo {
+        motor: i64,
+    },
+    CountsNotTheServos {
+        counts: u32,
+        servo: u32,
+        model: &'static str,
+    },
+    ServoUnitsTooCoarse {
+        model: &'static str,
+        speed_units: u32,
+        accel_units: u32,
+    },
+    ServoTooSlow {
+        model: &'static str,
+        rpm: f64,
+        no_load_rpm: f64,
+    },
+    NotAMultiple {
+        value: i64,
+        step: i64,
+        unit: &'static str,
+    },
     WarningNotBelowFault {
         value: f64,
         fault: f64,
@@ -138,6 +168,36 @@ impl fmt::Display for Problem {
         use Problem::*;
         match self {
             Empty => write!(f, "is empty; give it a name"),
+            UnknownServoModel { name, known } => write!(
+                f,
+                "names servo model \"{name}\", which this program does not know; use one of {}",
+                known.join(", ")
+            ),
+            DuplicateServoId { id } => {
+                write!(
+                    f,
+                    "servo id {id} is used twice on the bus; give each servo its own id (set it with DYNAMIXEL Wizard)"
+                )
+            }
+            MotorWithoutServo { motor } => write!(
+                f,
+                "motor {motor} has no servo; add {{ motor = {motor}, id = ..., model = ... }} to the list, or take the motor out of the profile"
+            ),
+            CountsNotTheServos { counts, servo, model } => write!(
+                f,
+                "the motor's counts_per_rev is {counts}, but a {model} counts {servo} per revolution; set counts_per_rev = {servo} under [[motors]]"
+            ),
+            ServoUnitsTooCoarse { model, speed_units, accel_units } => write!(
+                f,
+                "the motor's speed or acceleration limit is so low that a {model}'s whole units ({speed_units} of velocity, {accel_units} of acceleration) fall more than 3 % below it; raise speed_mm_s or accel_mm_s2, or use a larger drum"
+            ),
+            ServoTooSlow { model, rpm, no_load_rpm } => write!(
+                f,
+                "asks a {model} for {rpm:.1} rpm, beyond its no-load speed of {no_load_rpm} rpm; lower the speed limit, use a smaller drum or a faster model"
+            ),
+            NotAMultiple { value, step, unit } => {
+                write!(f, "is {value} {unit}; the servos take it in steps of {step} {unit}: write a multiple of {step}")
+            }
             NotFinite => write!(f, "is not a finite number; write a plain decimal value"),
             NotPositive { value, unit } => write!(f, "is {value} {unit}; it must be greater than zero"),
             OutOfRange { value, min, max, unit } => {

@@ -40,6 +40,39 @@ pub struct Profile {
     pub spindle: Option<Spindle>,
     pub drives: Drives,
     pub warnings: Warnings,
+    /// How the motors are wired to a DYNAMIXEL bus, if they are.
+    pub dynamixel: Option<Dynamixel>,
+}
+
+/// The motors as DYNAMIXEL servos on one Protocol 2.0 bus (`tendon pack
+/// --bus dynamixel:...`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dynamixel {
+    /// Every position motor's servo, by ascending motor id.
+    pub servos: Vec<Servo>,
+    /// The spindle as a servo in velocity mode, or not on the bus.
+    pub spindle: Option<SpindleServo>,
+    /// Each servo's Return Delay Time, us (2 us units, 0 to 508).
+    pub return_delay_us: u32,
+    /// Each servo's Bus Watchdog, ms (20 ms units, 20 to 2540): a servo that
+    /// hears nothing for this long stops by itself.
+    pub bus_watchdog_ms: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Servo {
+    pub motor: MotorId,
+    /// Its id on the bus, 0 to 252.
+    pub id: u8,
+    pub model: &'static crate::dynamixel::models::Model,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpindleServo {
+    pub id: u8,
+    pub model: &'static crate::dynamixel::models::Model,
+    /// Spindle rpm per servo rpm (a step-up belt or gear).
+    pub gear_ratio: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -18,6 +18,7 @@ pub struct RawProfile {
     pub spindle: Option<Spanned<RawSpindle>>,
     pub drives: Spanned<RawDrives>,
     pub warnings: Spanned<RawWarnings>,
+    pub dynamixel: Option<Spanned<RawDynamixel>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -112,4 +113,29 @@ pub struct RawWarnings {
     pub following_error_mm: Spanned<f64>,
     pub travel_percent: Spanned<f64>,
     pub bend_percent: Spanned<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawDynamixel {
+    pub return_delay_us: Spanned<i64>,
+    pub bus_watchdog_ms: Spanned<i64>,
+    pub servos: Spanned<Vec<Spanned<RawServo>>>,
+    pub spindle: Option<Spanned<RawSpindleServo>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawServo {
+    pub motor: Spanned<i64>,
+    pub id: Spanned<i64>,
+    pub model: Spanned<String>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSpindleServo {
+    pub id: Spanned<i64>,
+    pub model: Spanned<String>,
+    pub gear_ratio: Spanned<f64>,
 }

@@ -2,11 +2,12 @@
 //! Every problem found is reported, not only the first, each with its line.
 
 use super::raw::{
-    RawArm, RawDrives, RawFrame, RawGripper, RawMotor, RawProfile, RawSection, RawSpindle, RawTool, RawWarnings,
+    RawArm, RawDrives, RawDynamixel, RawFrame, RawGripper, RawMotor, RawProfile, RawSection, RawSpindle, RawTool,
+    RawWarnings,
 };
 use super::{
-    Arm, Cable, Drives, Gripper, Invalid, Motor, MotorId, Problem, Profile, ProfileError, Section, Spindle, Tool,
-    Warnings,
+    Arm, Cable, Drives, Dynamixel, Gripper, Invalid, Motor, MotorId, Problem, Profile, ProfileError, Section, Servo,
+    Spindle, SpindleServo, Tool, Warnings,
 };
 use crate::link::protocol::{MOTORS, OVER_TEMPERATURE_DEGC};
 use crate::math::{Pose, Rotation, Vec3, rad};
@@ -106,6 +107,7 @@ pub(super) fn validate(raw: RawProfile, text: &str, source: &str) -> Result<Prof
     let spindle = raw.spindle.as_ref().map(|s| spindle(&mut c, s, &arms, &known, &motors, &usage));
     let drives = drives(&mut c, raw.drives.get_ref());
     let warnings = warnings(&mut c, raw.warnings.get_ref(), &drives);
+    let dynamixel = raw.dynamixel.as_ref().map(|d| dynamixel(&mut c, d, &motors, spindle.as_ref()));
 
     // An arm that could not be read has claimed none of its motors: saying they
     // drive nothing would only bury the real problem.
@@ -133,6 +135,7 @@ pub(super) fn validate(raw: RawProfile, text: &str, source: &str) -> Result<Prof
         motors,
         gripper,
         spindle,
+        dynamixel,
         drives,
         warnings,
     })
@@ -541,6 +544,105 @@ fn below(
         c.refuse(value.span(), field, problem);
     }
     v
+}
+
+/// The servo map: every position motor on exactly one servo of a known model
+/// whose encoder the motor map describes, ids unique, and each motor's speed
+/// and acceleration limits within what the servo can be told and can do.
+fn dynamixel(c: &mut Checker, raw: &Spanned<RawDynamixel>, motors: &[Motor], spindle: Option<&Spindle>) -> Dynamixel {
+    use crate::dynamixel::models;
+    let d = raw.get_ref();
+    let model = |c: &mut Checker, name: &Spanned<String>, field: &str| match models::by_name(name.get_ref()) {
+        Some(m) => Some(m),
+        None => {
+            let known = models::MODELS.iter().map(|m| m.name.to_string()).collect();
+            c.refuse(name.span(), field, Problem::UnknownServoModel { name: name.get_ref().clone(), known });
+            None
+        }
+    };
+    let mut servos: Vec<Servo> = Vec::new();
+    let mut ids: Vec<u8> = Vec::new();
+    let mut bus_id = |c: &mut Checker, raw_id: &Spanned<i64>, field: &str| -> u8 {
+        // 253 to 255 are the protocol's (broadcast 254).
+        let id = c.integer_within(raw_id, field, 0, 252, "") as u8;
+        if ids.contains(&id) {
+            c.refuse(raw_id.span(), field, Problem::DuplicateServoId { id: i64::from(id) });
+        }
+        ids.push(id);
+        id
+    };
+    for raw_servo in d.servos.get_ref() {
+        let s = raw_servo.get_ref();
+        let field = |key: &str| format!("dynamixel / servos / motor {} / {key}", s.motor.get_ref());
+        let id = bus_id(c, &s.id, &field("id"));
+        let Some(motor) = motors.iter().find(|m| i64::from(m.id) == *s.motor.get_ref()) else {
+            c.refuse(s.motor.span(), &field("motor"), Problem::UnknownMotor { motor: *s.motor.get_ref() });
+            continue;
+        };
+        if servos.iter().any(|other| other.motor == motor.id) {
+            let first = "another servo".to_string();
+            c.refuse(s.motor.span(), &field("motor"), Problem::MotorUsedTwice { motor: i64::from(motor.id), first });
+        }
+        let Some(model) = model(c, &s.model, &field("model")) else { continue };
+        if motor.counts_per_rev != model.counts_per_rev {
+            let problem = Problem::CountsNotTheServos {
+                counts: motor.counts_per_rev,
+                servo: model.counts_per_rev,
+                model: model.name,
+            };
+            c.refuse(s.model.span(), &field("model"), problem);
+        }
+        let per_mm = motor.counts_per_mm().abs();
+        // The servo's own profile holds each cable to its limits, rounded
+        // down; the console plans within 97 % of them, so a rounding that
+        // takes off more would make the servo lag the plan.
+        let speed = motor.speed_limit * per_mm;
+        let accel = motor.accel_limit * per_mm;
+        let (v, a) = (model.velocity_units(speed), model.accel_units(accel));
+        if model.counts_per_s(f64::from(v)) < 0.97 * speed || model.counts_per_s2(f64::from(a)) < 0.97 * accel {
+            let problem = Problem::ServoUnitsTooCoarse { model: model.name, speed_units: v, accel_units: a };
+            c.refuse(s.model.span(), &field("model"), problem);
+        }
+        let rpm = speed / f64::from(model.counts_per_rev) * 60.0;
+        if rpm > model.no_load_rpm {
+            let problem = Problem::ServoTooSlow { model: model.name, rpm, no_load_rpm: model.no_load_rpm };
+            c.refuse(s.model.span(), &field("model"), problem);
+        }
+        servos.push(Servo { motor: motor.id, id, model });
+    }
+    for m in motors {
+        if !servos.iter().any(|s| s.motor == m.id)
+            && !d.servos.get_ref().iter().any(|s| *s.get_ref().motor.get_ref() == i64::from(m.id))
+        {
+            c.refuse(d.servos.span(), "dynamixel / servos", Problem::MotorWithoutServo { motor: i64::from(m.id) });
+        }
+    }
+    servos.sort_by_key(|s| s.motor);
+    let spindle = d.spindle.as_ref().and_then(|raw| {
+        let s = raw.get_ref();
+        let id = bus_id(c, &s.id, "dynamixel / spindle / id");
+        let gear_ratio = c.positive(&s.gear_ratio, "dynamixel / spindle / gear_ratio", "");
+        let model = model(c, &s.model, "dynamixel / spindle / model")?;
+        if let Some(sp) = spindle {
+            let rpm = sp.max_rpm / gear_ratio;
+            if gear_ratio > 0.0 && rpm > model.no_load_rpm {
+                let problem = Problem::ServoTooSlow { model: model.name, rpm, no_load_rpm: model.no_load_rpm };
+                c.refuse(s.gear_ratio.span(), "dynamixel / spindle / gear_ratio", problem);
+            }
+        }
+        Some(SpindleServo { id, model, gear_ratio })
+    });
+    let return_delay_us = c.integer_within(&d.return_delay_us, "dynamixel / return_delay_us", 0, 508, "us") as u32;
+    if !return_delay_us.is_multiple_of(2) {
+        let problem = Problem::NotAMultiple { value: i64::from(return_delay_us), step: 2, unit: "us" };
+        c.refuse(d.return_delay_us.span(), "dynamixel / return_delay_us", problem);
+    }
+    let bus_watchdog_ms = c.integer_within(&d.bus_watchdog_ms, "dynamixel / bus_watchdog_ms", 20, 2540, "ms") as u32;
+    if !bus_watchdog_ms.is_multiple_of(20) {
+        let problem = Problem::NotAMultiple { value: i64::from(bus_watchdog_ms), step: 20, unit: "ms" };
+        c.refuse(d.bus_watchdog_ms.span(), "dynamixel / bus_watchdog_ms", problem);
+    }
+    Dynamixel { servos, spindle, return_delay_us, bus_watchdog_ms }
 }
 
 #[cfg(test)]

@@ -10,7 +10,7 @@ use tendon::console::action::Action;
 use tendon::console::state::{Console, Effect};
 use tendon::link::protocol::{Frame, Message, Setpoint, Telemetry};
 use tendon::link::session::ConsoleSession;
-use tendon::mock::{Pack, PackConfig};
+use tendon::pack::{Pack, PackConfig};
 use tendon::profile::Profile;
 
 pub struct Rig {

@@ -1,53 +1,28 @@
-//! The mock actuation pack: a simulation of the real one that speaks the same
-//! protocol through the same codec, with the state machine, watchdog and limits
-//! that docs/protocol.md asks of a pack, and faults to inject on request.
+//! The actuation pack: the link's far end. Its state machine, watchdog and
+//! limits are what docs/protocol.md asks of a pack; the motors are behind a
+//! `Bus` (`bus`): simulated (`sim`, what `tendon mock` runs) or DYNAMIXEL
+//! servos (`dynamixel`).
 //!
 //! Pure logic driven by explicit time (seconds): a transport feeds it frames and
 //! calls `step` at its control rate, so tests run it faster than real time.
 
-pub mod motor;
+pub mod bus;
 pub mod serve;
+pub mod sim;
+
+pub use bus::Bus;
+pub use sim::{OVERHEATED, PackConfig, SimBus, TEMPERATURE_LIMIT, TEMPERATURE_RESET, XorShift};
 
 use crate::link::auth::{Key, Signer};
 use crate::link::limits::Limits;
 use crate::link::protocol::{
-    Command, Frame, MOTION_ENABLED, MOTORS, Message, MotorState, PackState, Reply, Setpoint, Telemetry, command,
-    decode, errors,
+    Command, Frame, MOTION_ENABLED, Message, PackState, Reply, Setpoint, Telemetry, command, decode, errors,
 };
 use crate::link::session::{Admitted, ConsoleSession, PackSession, PackView, Peer};
 use crate::link::stats::LinkStats;
-use crate::profile::Profile;
-use motor::{Axis, AxisModel, Contact};
-
-/// A small deterministic random source (xorshift64): the simulation's noise and
-/// impairments repeat run to run for a given seed.
-#[derive(Debug, Clone, Copy)]
-pub struct XorShift(u64);
-
-impl XorShift {
-    pub fn new(seed: u64) -> Self {
-        XorShift(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        let mut x = self.0;
-        x ^= x << 13;
-        x ^= x >> 7;
-        x ^= x << 17;
-        self.0 = x;
-        (x >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
 
 /// The default watchdog, s (docs/protocol.md).
 pub const DEFAULT_WATCHDOG: f64 = 0.1;
-/// A winding's over-temperature limit and the level below which it counts as
-/// cooled, degrees C.
-pub const TEMPERATURE_LIMIT: f64 = crate::link::protocol::OVER_TEMPERATURE_DEGC;
-pub const TEMPERATURE_RESET: f64 = 70.0;
-/// Where an injected over-temperature leaves the winding, degrees C.
-pub const OVERHEATED: f64 = 85.0;
 /// The least time *stopping* lasts, s: one control step, so that telemetry shows it.
 const LEAST_STOP: f64 = 0.001;
 /// The control period, s.
@@ -57,79 +32,12 @@ const STEP: f64 = 0.001;
 const UNSEEN_STOP: f64 = 0.01;
 
 #[derive(Debug, Clone)]
-pub struct PackConfig {
-    pub axes: [AxisModel; MOTORS],
-    pub spindle_max_rpm: f64,
-    /// The spindle's ramp up and down, rpm/s.
-    pub spindle_accel: f64,
-    /// The profile's limits in the wire's units, which the pack enforces and
-    /// its welcome names.
-    pub limits: Limits,
-}
-
-impl PackConfig {
-    /// Axes from the profile's motor map: travel, speed and acceleration exactly
-    /// the profile's (the console plans within 97% of them), a 5 ms loop, a
-    /// following limit and the windings' rating and cold temperature from the
-    /// profile's `[drives]`, 1 count of encoder noise.
-    pub fn from_profile(profile: &Profile) -> Self {
-        let limits = Limits::from_profile(profile);
-        let drives = profile.drives;
-        let axes = std::array::from_fn(|i| {
-            let id = (i + 1) as u8;
-            let Some(m) = profile.motor(id) else {
-                return AxisModel {
-                    travel: [0, 0],
-                    max_speed: 0.0,
-                    max_accel: 0.0,
-                    lag: 0.005,
-                    following_limit: 1.0,
-                    noise: 0.0,
-                    ma_per_accel: 0.0,
-                    ma_per_speed: 0.0,
-                    contact: None,
-                    temperature_limit: TEMPERATURE_LIMIT,
-                    temperature_reset: TEMPERATURE_RESET,
-                    ambient: drives.ambient_degc,
-                    rated_current: drives.continuous_current_ma,
-                };
-            };
-            let per_mm = m.counts_per_mm().abs();
-            let contact = profile.gripper.as_ref().filter(|g| g.motor == id).map(|g| Contact {
-                // The object sits 80% of the way from open to closed.
-                at: m.counts(g.open + 0.8 * (g.closed - g.open)) as i32,
-                closing: (m.counts(g.closed) - m.counts(g.open)).signum() as f64,
-            });
-            AxisModel {
-                // In the wire's units, rounded towards zero: the travel the pack enforces.
-                travel: limits.motors[i].travel,
-                max_speed: m.speed_limit * per_mm,
-                max_accel: m.accel_limit * per_mm,
-                lag: 0.005,
-                following_limit: drives.following_error_mm * per_mm,
-                noise: 1.0,
-                ma_per_accel: 0.02 * 1000.0 / per_mm.max(1.0),
-                ma_per_speed: 20.0 / per_mm.max(1.0),
-                contact,
-                temperature_limit: TEMPERATURE_LIMIT,
-                temperature_reset: TEMPERATURE_RESET,
-                ambient: drives.ambient_degc,
-                rated_current: drives.continuous_current_ma,
-            }
-        });
-        let (spindle_max_rpm, spindle_accel) =
-            profile.spindle.as_ref().map_or((0.0, 0.0), |s| (s.max_rpm, s.accel_rpm_s));
-        PackConfig { axes, spindle_max_rpm, spindle_accel, limits }
-    }
-}
-
-#[derive(Debug, Clone)]
-pub struct Pack {
-    config: PackConfig,
-    pub axes: Vec<Axis>,
+pub struct Pack<B: Bus = SimBus> {
+    /// The motors.
+    pub bus: B,
     pub state: PackState,
-    spindle_rpm: f64,
-    spindle_target: f64,
+    /// The spindle's top speed, rpm: faster setpoints are held to it.
+    spindle_max_rpm: f64,
     watchdog: f64,
     /// The last setpoint or heartbeat taken (the watchdog's clock).
     last_feed: f64,
@@ -151,16 +59,35 @@ pub struct Pack {
     pub muted: bool,
 }
 
-impl Pack {
+impl Pack<SimBus> {
+    /// A pack of simulated motors.
     pub fn new(config: PackConfig) -> Self {
-        let limits = config.limits.digest();
-        let axes = config.axes.iter().enumerate().map(|(i, m)| Axis::new(*m, i as u64 + 1)).collect();
+        Pack::with_bus(SimBus::new(&config), &config.limits)
+    }
+
+    /// Inject a fault on motor `index` (0-based): see `SimBus::inject`.
+    pub fn inject(&mut self, index: usize, bits: u16) {
+        self.bus.inject(index, bits);
+    }
+
+    /// The injected cause on motor `index` has gone: see `SimBus::remove_cause`.
+    pub fn remove_cause(&mut self, index: usize) {
+        self.bus.remove_cause(index);
+    }
+
+    /// The encoder of motor `index` stops counting: see `SimBus::stick_encoder`.
+    pub fn stick_encoder(&mut self, index: usize) {
+        self.bus.stick_encoder(index);
+    }
+}
+
+impl<B: Bus> Pack<B> {
+    /// A pack driving `bus`, enforcing `limits` (and naming them in its welcome).
+    pub fn with_bus(bus: B, limits: &Limits) -> Self {
         Pack {
-            config,
-            axes,
+            bus,
             state: PackState::Idle,
-            spindle_rpm: 0.0,
-            spindle_target: 0.0,
+            spindle_max_rpm: f64::from(limits.spindle_max_rpm),
             watchdog: DEFAULT_WATCHDOG,
             last_feed: 0.0,
             last_setpoint: 0,
@@ -169,7 +96,7 @@ impl Pack {
             stop_shown: false,
             signer: Signer::unauthenticated(),
             session: PackSession::default(),
-            limits,
+            limits: limits.digest(),
             now: 0.0,
             stats: LinkStats::default(),
             muted: false,
@@ -271,15 +198,11 @@ impl Pack {
         }
         if s.flags & MOTION_ENABLED == 0 {
             // Hold where you are.
-            for axis in &mut self.axes {
-                axis.hold();
-            }
+            self.bus.hold();
         } else {
-            for (axis, &target) in self.axes.iter_mut().zip(&s.positions) {
-                axis.set_target(target);
-            }
+            self.bus.set_targets(&s.positions);
         }
-        self.spindle_target = f64::from(s.spindle_rpm).min(self.config.spindle_max_rpm);
+        self.bus.set_spindle(f64::from(s.spindle_rpm).min(self.spindle_max_rpm));
         self.last_setpoint = sequence;
     }
 
@@ -287,10 +210,11 @@ impl Pack {
         match command {
             Command::Enable => match self.state {
                 PackState::Idle => {
-                    self.axes.iter_mut().for_each(|a| {
-                        a.state = MotorState::Ready;
-                        a.enable();
-                    });
+                    if let Some(why) = self.bus.not_ready() {
+                        tracing::warn!("pack: arming refused: {why}");
+                        return Reply::NotInThisState;
+                    }
+                    self.bus.enable();
                     self.state = PackState::Armed;
                     // Arming starts the watchdog's clock.
                     self.last_feed = now;
@@ -302,7 +226,6 @@ impl Pack {
             Command::Disable => {
                 // A latched fault survives a disable, even one that cuts its stop short.
                 self.release();
-                self.spindle_target = 0.0;
                 Reply::Accepted
             }
             Command::QuickStop => {
@@ -314,12 +237,9 @@ impl Pack {
                     return Reply::Accepted;
                 }
                 // Every axis must clear; none clears while a cause remains.
-                if self.axes.iter().any(|a| a.causes() != 0) {
+                if self.bus.cause_present() || !self.bus.clear() {
                     return Reply::FaultCausePresent;
                 }
-                self.axes.iter_mut().for_each(|a| {
-                    a.clear();
-                });
                 self.state = PackState::Idle;
                 Reply::Accepted
             }
@@ -327,7 +247,7 @@ impl Pack {
                 if self.state != PackState::Idle {
                     return Reply::NotInThisState;
                 }
-                self.axes.iter_mut().for_each(Axis::set_zero);
+                self.bus.set_zero();
                 Reply::Accepted
             }
             Command::SetWatchdog => {
@@ -343,8 +263,7 @@ impl Pack {
     /// Every enabled motor brakes at its acceleration limit; an armed pack is
     /// *stopping* from `now` until all are at rest.
     fn quick_stop(&mut self, now: f64) {
-        self.axes.iter_mut().for_each(Axis::quick_stop);
-        self.spindle_target = 0.0;
+        self.bus.quick_stop();
         if self.state == PackState::Armed {
             self.state = PackState::Stopping;
             self.stop_began = now.max(self.now);
@@ -359,20 +278,14 @@ impl Pack {
         let long = self.stop_steps >= 1 && self.now - self.stop_began >= LEAST_STOP - 1e-9;
         // Shown in a telemetry frame: several steps may pass between two.
         let seen = self.stop_shown || self.now - self.stop_began >= UNSEEN_STOP - 1e-9;
-        long && seen && self.axes.iter().all(Axis::at_rest)
+        long && seen && self.bus.at_rest()
     }
 
     /// Torque off: a motor with a fault latched goes to *fault*, the others
     /// *disabled*; the pack to *fault* if any has one, else *idle*.
     fn release(&mut self) {
-        let faulted = self.axes.iter().any(Axis::faulted);
-        for a in &mut self.axes {
-            if a.faulted() {
-                a.fault();
-            } else {
-                a.disable();
-            }
-        }
+        let faulted = self.bus.faulted();
+        self.bus.release();
         self.state = if faulted { PackState::Fault } else { PackState::Idle };
     }
 
@@ -383,21 +296,19 @@ impl Pack {
     pub fn step(&mut self, now: f64) {
         while self.now + STEP <= now + 1e-9 {
             self.now += STEP;
-            self.tick(STEP);
+            self.tick();
         }
     }
 
-    fn tick(&mut self, dt: f64) {
+    fn tick(&mut self) {
         if self.state == PackState::Armed && self.now - self.last_feed > self.watchdog {
             tracing::debug!(now = self.now, "mock pack: watchdog expired");
-            self.axes.iter_mut().for_each(|a| a.errors |= errors::WATCHDOG);
+            self.bus.flag(errors::WATCHDOG);
             self.quick_stop(self.now);
         }
-        for a in &mut self.axes {
-            a.step(dt);
-        }
+        self.bus.step(self.now);
         // One motor's fault stops them all.
-        let faulted = self.axes.iter().any(Axis::faulted);
+        let faulted = self.bus.faulted();
         if faulted && self.state == PackState::Armed {
             self.quick_stop(self.now);
         }
@@ -412,20 +323,17 @@ impl Pack {
         if self.state == PackState::Idle && faulted {
             self.state = PackState::Fault;
         }
-        let target = if self.state == PackState::Armed { self.spindle_target } else { 0.0 };
-        let ramp = self.config.spindle_accel * dt;
-        self.spindle_rpm += (target - self.spindle_rpm).clamp(-ramp, ramp);
     }
 
     /// The telemetry frame for now.
     pub fn telemetry(&mut self) -> Frame {
         self.stop_shown |= self.state == PackState::Stopping;
-        let motors = std::array::from_fn(|i| self.axes[i].report());
+        let motors = self.bus.reports();
         let telemetry = Telemetry {
             time_us: (self.now * 1e6) as u64,
             last_setpoint: self.last_setpoint,
             state: self.state,
-            spindle_rpm: self.spindle_rpm.round() as u16,
+            spindle_rpm: self.bus.spindle_rpm().round().clamp(0.0, f64::from(u16::MAX)) as u16,
             refused: u32::try_from(self.stats.error_total()).unwrap_or(u32::MAX),
             motors,
         };
@@ -437,41 +345,17 @@ impl Pack {
         self.session.frame(message)
     }
 
-    /// Inject a fault on motor `index` (0-based). Over-temperature heats the
-    /// winding to `OVERHEATED`: the cause lasts until it has cooled below the
-    /// reset level. Every other bit persists until `remove_cause`.
-    pub fn inject(&mut self, index: usize, bits: u16) {
-        if let Some(a) = self.axes.get_mut(index) {
-            if bits & errors::OVER_TEMPERATURE != 0 {
-                a.heat_to(OVERHEATED);
-            }
-            a.cause |= bits & errors::FAULTS & !errors::OVER_TEMPERATURE;
-        }
-    }
-
-    /// The injected cause on motor `index` has gone (the fault stays until
-    /// cleared); a hot winding still has to cool.
-    pub fn remove_cause(&mut self, index: usize) {
-        if let Some(a) = self.axes.get_mut(index) {
-            a.cause = 0;
-            a.stuck_at = None;
-        }
-    }
-
-    /// The encoder of motor `index` stops counting: it reports one position, and
-    /// the drive flags an encoder fault until the cause is removed.
-    pub fn stick_encoder(&mut self, index: usize) {
-        if let Some(a) = self.axes.get_mut(index) {
-            a.stuck_at = Some(a.position());
-            a.cause |= errors::ENCODER;
-        }
-    }
-
     pub fn watchdog(&self) -> f64 {
         self.watchdog
     }
 
     pub fn spindle_rpm(&self) -> f64 {
-        self.spindle_rpm
+        self.bus.spindle_rpm()
+    }
+
+    /// Torque off at once: the pack is exiting.
+    pub fn shut_down(&mut self) {
+        self.bus.shut_down();
+        self.state = PackState::Idle;
     }
 }
