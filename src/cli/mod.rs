@@ -9,7 +9,7 @@ mod console;
 mod fk;
 mod ik;
 mod keys;
-mod mock;
+mod pack;
 mod plan;
 mod recording;
 mod report;
@@ -51,8 +51,13 @@ pub enum Command {
     /// the console with --key).
     Keygen(keys::KeygenArgs),
     /// Run the simulated actuation pack on UDP, a serial line or a pseudo-terminal,
-    /// with optional loss, delay, corruption and motor faults. Ctrl-C stops it.
-    Mock(mock::MockArgs),
+    /// with optional loss, delay, corruption and motor faults (`tendon pack
+    /// --bus sim`). Ctrl-C stops it.
+    Mock(pack::PackArgs),
+    /// Run the actuation pack on the robot's computer: serve the console's link
+    /// (UDP or serial) and drive the motors on a bus: `--bus sim` (simulated) or
+    /// `--bus dynamixel:PATH@BAUD`. Ctrl-C or SIGTERM stops it, torque off.
+    Pack(pack::PackArgs),
     /// Plan a cut path or sequence and run its preflight (every waypoint
     /// reachable, every limit met, the arms clear). Exit code 4: it failed.
     Plan(plan::PlanArgs),
@@ -91,7 +96,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Fk(args)) => fk::run(&args),
         Some(Command::Ik(args)) => ik::run(&args),
         Some(Command::Keygen(args)) => keys::keygen(&args),
-        Some(Command::Mock(args)) => mock::run(&args),
+        Some(Command::Mock(args)) => pack::run(&args, "mock"),
+        Some(Command::Pack(args)) => pack::run(&args, "pack"),
         Some(Command::Check(args)) => Ok(check::run(&args)),
         Some(Command::Plan(args)) => plan::run(&args),
         Some(Command::Report(args)) => recording::run_report(&args),

@@ -773,6 +773,8 @@ pub fn error_names(bits: u16) -> String {
         (errors::TRAVEL_LIMIT, "TRAVEL"),
         (errors::WATCHDOG, "WATCHDOG"),
         (errors::SETPOINT_OUT_OF_RANGE, "RANGE"),
+        (errors::SUPPLY, "SUPPLY"),
+        (errors::BUS, "BUS"),
     ];
     let set: Vec<&str> = names.iter().filter(|(bit, _)| bits & bit != 0).map(|(_, n)| *n).collect();
     if set.is_empty() { "-".into() } else { set.join(" ") }

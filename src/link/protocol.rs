@@ -106,8 +106,13 @@ pub mod errors {
     pub const TRAVEL_LIMIT: u16 = 1 << 4;
     pub const WATCHDOG: u16 = 1 << 5;
     pub const SETPOINT_OUT_OF_RANGE: u16 = 1 << 6;
+    /// The drive's supply: input voltage out of range, or a shock on its circuit.
+    pub const SUPPLY: u16 = 1 << 7;
+    /// The drive does not answer on its bus, or its answers are corrupt.
+    pub const BUS: u16 = 1 << 8;
     /// The bits that put a motor, and the pack, into fault.
-    pub const FAULTS: u16 = FOLLOWING | OVER_CURRENT | OVER_TEMPERATURE | ENCODER | TRAVEL_LIMIT | WATCHDOG;
+    pub const FAULTS: u16 =
+        FOLLOWING | OVER_CURRENT | OVER_TEMPERATURE | ENCODER | TRAVEL_LIMIT | WATCHDOG | SUPPLY | BUS;
     /// Every bit the protocol defines.
     pub const ALL: u16 = FAULTS | SETPOINT_OUT_OF_RANGE;
 }

@@ -7,6 +7,7 @@
 //! calls `step` at its control rate, so tests run it faster than real time.
 
 pub mod bus;
+pub mod dynamixel;
 pub mod serve;
 pub mod sim;
 

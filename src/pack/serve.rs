@@ -5,7 +5,7 @@
 //! carries (`line::telemetry_period_ms`) and skipped while the line is busy;
 //! acknowledgements and welcomes are never held back.
 
-use super::Pack;
+use super::{Bus, Pack, SimBus};
 use crate::link::framing::{SerialDecoder, encode_serial};
 use crate::link::line::{Line, telemetry_period_ms};
 use crate::link::protocol::{Frame, FrameError, MAX_FRAME, encode};
@@ -132,12 +132,12 @@ impl Pacing {
 }
 
 /// The shared view of a running mock pack.
-pub type Shared = Arc<Mutex<Pack>>;
+pub type Shared<B = SimBus> = Arc<Mutex<Pack<B>>>;
 
 /// Run the pack on `wire` until the wire fails or the task is dropped. The
 /// impairment counts are written to `counts` as they change.
-pub async fn serve(
-    pack: Shared,
+pub async fn serve<B: Bus + 'static>(
+    pack: Shared<B>,
     mut wire: PackWire,
     impairments: Impairments,
     counts: Arc<Mutex<ImpairmentCounts>>,
@@ -282,20 +282,20 @@ async fn receive(wire: &mut PackWire, datagram: &mut [u8], serial: &mut SerialDe
 
 /// A mock pack running on its own task; stopped when dropped.
 #[derive(Debug)]
-pub struct Running {
-    pub pack: Shared,
+pub struct Running<B: Bus + 'static = SimBus> {
+    pub pack: Shared<B>,
     pub counts: Arc<Mutex<ImpairmentCounts>>,
     task: tokio::task::JoinHandle<std::io::Result<()>>,
 }
 
-impl Drop for Running {
+impl<B: Bus + 'static> Drop for Running<B> {
     fn drop(&mut self) {
         self.task.abort();
     }
 }
 
 /// Start `pack` serving `wire` on the current tokio runtime.
-pub fn spawn(pack: Pack, wire: PackWire, impairments: Impairments) -> Running {
+pub fn spawn<B: Bus + 'static>(pack: Pack<B>, wire: PackWire, impairments: Impairments) -> Running<B> {
     let pack = Arc::new(Mutex::new(pack));
     let counts = Arc::new(Mutex::new(ImpairmentCounts::default()));
     let task = tokio::spawn(serve(pack.clone(), wire, impairments, counts.clone()));
