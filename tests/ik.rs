@@ -542,10 +542,6 @@ proptest! {
             }
         }
         prop_assume!(direction.norm() > 1e-3);
-        // Known defect, left open (see the ignored test below): in pose mode
-        // from a straight or near-straight arm, a target that needs an S-bend
-        // converges too slowly, and is sometimes given up micrometres short.
-        prop_assume!(!(mode == Mode::Pose && start.0.amax() < 0.02));
         let direction = direction.normalize();
         let goal = nearby_goal(&profile, arm, &start, direction, distance, mode, jog);
         prop_assume!(goal.is_some());
@@ -724,13 +720,15 @@ proptest! {
     }
 }
 
-/// The known defect the property test steps around (found by it in CI): a
-/// pose-mode target 0.1 mm from a near-straight arm, reachable by
-/// construction, is not reached in 100 iterations (2.4 um short). Near
-/// straight, sideways and axial motion are second order in the bends, and the
-/// step converges only linearly there. Run it with `--ignored` when fixing it.
+/// Issue 13, item 2, found by the property test in CI: a pose-mode target
+/// 0.1 mm from a near-straight arm, reachable by construction (the tool pose of
+/// a shape inside every limit), was not reached in 100 iterations (2.4 um
+/// short). Near straight, sideways and axial motion at a fixed orientation are
+/// second order in the bends: the shapes that nearly reach the target lie along
+/// a curved valley, and straight steps crawled along it at a trust region of
+/// 0.3 mrad. With the geodesic acceleration the steps follow the valley: well
+/// inside the iteration limit, not just under it.
 #[test]
-#[ignore = "known defect: pose mode from a near-straight arm converges too slowly (issue 13, item 2)"]
 fn pose_mode_from_a_near_straight_arm_reaches_an_s_bend_target() {
     let profile = profile();
     let arm = profile.arm("left").expect("arm");
@@ -752,9 +750,7 @@ fn pose_mode_from_a_near_straight_arm_reaches_an_s_bend_target() {
     ));
     let target = Target::from_pose(&tool_pose(arm, &goal));
     let solution = solve(&request(&profile, arm, start, target, Mode::Pose), None, &Settings::new(&profile));
-    assert!(
-        solution.reached,
-        "{:?}, {:.3e} mm, {} iterations",
-        solution.limit, solution.position_error, solution.iterations
-    );
+    assert_reached(&solution);
+    assert!(solution.iterations <= 40, "{} iterations", solution.iterations);
+    assert_feasible(&profile, arm, &solution.shape, None);
 }

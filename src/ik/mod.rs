@@ -1,5 +1,7 @@
 //! Incremental inverse kinematics: from the shape an arm has now to the shape that
-//! puts its tool on a new target, in a few Gauss-Newton/SQP steps (see `step`).
+//! puts its tool on a new target, in a few Gauss-Newton/SQP steps (see `step`),
+//! each free step bent to follow the error's curvature (the geodesic
+//! acceleration, `Solver::acceleration`).
 //!
 //! Continuity comes from starting at the current shape and damping every step:
 //! among the shapes that reach the target, the solver walks to a near one, and the
@@ -477,6 +479,46 @@ impl Solver<'_> {
         best.map(|(_, step)| step)
     }
 
+    /// The geodesic acceleration of a free step d (Transtrum and Sethna 2012,
+    /// "Improvements to the Levenberg-Marquardt algorithm for nonlinear
+    /// least-squares minimization", eqs. (14)-(16)): the second-order term a of
+    /// the path q + t d + t^2 a / 2 along which the linearised error keeps
+    /// falling as the straight step predicts, from the error's second
+    /// directional derivative by a finite difference,
+    ///
+    ///   f_dd = 2 / h (-(e(q + h d) - e(q)) / h - J d),   a = -(H + mu I)^-1 J^T f_dd
+    ///
+    /// (e = target - tool, so the tool moves by -(e(q + h d) - e(q))). Near a
+    /// straight arm, sideways and axial motion at a fixed orientation are
+    /// second order in the bends: there the shapes that nearly reach a target
+    /// lie along a curved valley, a straight step leaves it at once, and the
+    /// trust region shrank to a fraction of a milliradian and crawled along it.
+    /// `None` where the term is not small beside the step (2 |a| / |d| above
+    /// 0.75, their alpha): the second-order model does not hold there either.
+    fn acceleration(
+        &self,
+        shapes: &[ArmShape],
+        iterates: &[Iterate],
+        program: &Program,
+        step: &DVector<f64>,
+        extra: f64,
+    ) -> Option<DVector<f64>> {
+        const H: f64 = 0.1;
+        let n = DOF * self.requests.len();
+        let mut rhs = DVector::zeros(n);
+        for (k, ((r, shape), it)) in self.requests.iter().zip(shapes).zip(iterates).enumerate() {
+            let d = step.fixed_rows::<DOF>(DOF * k).into_owned();
+            let probe = ArmShape(shape.0 + d * H);
+            let moved = it.task.error - task::error(r.mode, r.arm, &probe, &r.target, self.settings.rotation_scale);
+            let j = &it.task.jacobian;
+            let second = (moved / H - j * d) * (2.0 / H);
+            rhs.fixed_rows_mut::<DOF>(DOF * k).copy_from(&(-(j.transpose() * second)));
+        }
+        let a = program.solve_with(extra, &rhs);
+        let fine = a.iter().all(|v| v.is_finite()) && 2.0 * a.norm() <= 0.75 * step.norm();
+        fine.then_some(a)
+    }
+
     /// Why arm `k` stopped short at this iterate: the constraint that is tight.
     fn diagnose(&self, k: usize, shape: &ArmShape, iterates: &[Iterate], stalled: bool, iterations: usize) -> Limit {
         let r = &self.requests[k];
@@ -643,10 +685,10 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
         iterations += 1;
         let before = cost(&iterates);
         let program = solver.program(&shapes, &iterates, trust);
-        let (step, constrained) = match program.solve() {
-            Ok((step, convex)) => {
+        let (step, constrained, extra) = match program.step() {
+            Ok((step, convex, extra)) => {
                 convex_steps += usize::from(convex);
-                (step, convex)
+                (step, convex, extra)
             }
             Err(error) => {
                 tracing::debug!(iterations, ?error, "ik: no step");
@@ -668,6 +710,11 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
         let escaping = escape.is_some();
         escapes += usize::from(escaping);
         let step = escape.unwrap_or(step);
+        let bend = if constrained || escaping {
+            None
+        } else {
+            solver.acceleration(&shapes, &iterates, &program, &step, extra)
+        };
         // The true (not linearised) limits must hold: where the full step crosses
         // one, bisect for the longest step that does not, so that the next step
         // starts at the limit. Where the error grows instead, the linearisation
@@ -677,7 +724,13 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 .iter()
                 .zip(requests)
                 .enumerate()
-                .map(|(k, (shape, r))| clamp_bending(r.arm, shape.0 + step.rows(DOF * k, DOF) * alpha))
+                .map(|(k, (shape, r))| {
+                    let mut d = step.rows(DOF * k, DOF) * alpha;
+                    if let Some(a) = &bend {
+                        d += a.rows(DOF * k, DOF) * (0.5 * alpha * alpha);
+                    }
+                    clamp_bending(r.arm, shape.0 + d)
+                })
                 .collect();
             let next = solver.evaluate(&candidate);
             let violation = solver.violation(&candidate, &next);

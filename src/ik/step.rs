@@ -65,8 +65,9 @@ impl Program {
         DOF * self.blocks.len()
     }
 
-    /// The step, and whether it took the convex program.
-    pub fn solve(&self) -> Result<(DVector<f64>, bool), StepError> {
+    /// The step, whether it took the convex program, and the extra damping a
+    /// free step took to fit the trust region (0 when it fitted as it was).
+    pub fn step(&self) -> Result<(DVector<f64>, bool, f64), StepError> {
         let direct = self.direct();
         // A free step longer than the trust region is the Levenberg-Marquardt
         // step that just fits it (more damping, turning it towards steepest
@@ -75,17 +76,17 @@ impl Program {
         if direct.amax() > self.trust_region {
             let (fitted, extra) = self.fitted(&direct);
             if self.admits(&fitted) {
-                return Ok((fitted, false));
+                return Ok((fitted, false, extra));
             }
             // A row binds: the constrained step gets the same damping, so the
             // step does not jump from the fitted one to the undamped one clipped
             // to the box the moment a limit comes into play.
-            return self.with_damping(extra).constrained();
+            return self.with_damping(extra).constrained().map(|(d, convex)| (d, convex, extra));
         }
         if self.admits(&direct) {
-            return Ok((direct, false));
+            return Ok((direct, false, 0.0));
         }
-        self.constrained()
+        self.constrained().map(|(d, convex)| (d, convex, 0.0))
     }
 
     /// The step of the full program, by active set where only rows bind, else
@@ -157,10 +158,19 @@ impl Program {
 
     /// The unconstrained minimiser with `extra` damping added.
     fn damped(&self, extra: f64) -> DVector<f64> {
+        let mut rhs = DVector::zeros(self.size());
+        for (k, block) in self.blocks.iter().enumerate() {
+            rhs.fixed_rows_mut::<DOF>(DOF * k).copy_from(&(block.gradient + block.preferred * extra));
+        }
+        self.solve_with(extra, &rhs)
+    }
+
+    /// (H + extra I)^-1 r, arm by arm, the fixed coordinates held at zero.
+    pub fn solve_with(&self, extra: f64, rhs: &DVector<f64>) -> DVector<f64> {
         let mut step = DVector::zeros(self.size());
         for (k, block) in self.blocks.iter().enumerate() {
             let mut h = block.hessian + SMatrix::<f64, DOF, DOF>::identity() * extra;
-            let mut g = block.gradient + block.preferred * extra;
+            let mut g: SVector<f64, DOF> = rhs.fixed_rows::<DOF>(DOF * k).into_owned();
             for &i in &block.fixed {
                 h.row_mut(i).fill(0.0);
                 h.column_mut(i).fill(0.0);
@@ -470,7 +480,7 @@ mod tests {
         let a = DVector::from_fn(6, |i, _| 1.0 + i as f64);
         let limit = 0.5 * a.dot(&free);
         program.rows.push(Row { a: a.clone(), b: limit });
-        let (step, used_qp) = program.solve().expect("solved");
+        let (step, used_qp, _) = program.step().expect("solved");
         assert!(used_qp);
         // One active row has the closed form d = d* - H^-1 a (a^T d* - b) / (a^T H^-1 a).
         let h = DMatrix::from_fn(6, 6, |i, j| program.blocks[0].hessian[(i, j)]);
@@ -505,14 +515,14 @@ mod tests {
         let free = Program { blocks: vec![block(0.3)], rows: vec![], trust_region: 10.0 }.direct();
         let trust = 0.3 * free.amax();
         let program = Program { blocks: vec![block(0.3)], rows: vec![], trust_region: trust };
-        let (fitted, convex) = program.solve().expect("solved");
+        let (fitted, convex, _) = program.step().expect("solved");
         assert!(!convex && fitted.amax() <= trust);
         // A row that the fitted step crosses by a millionth of its length.
         let a = DVector::from_fn(6, |i, _| 1.0 + i as f64);
         let limit = a.dot(&fitted) - 1e-6 * a.norm() * fitted.norm();
         let bound =
             Program { blocks: vec![block(0.3)], rows: vec![Row { a: a.clone(), b: limit }], trust_region: trust };
-        let (step, convex) = bound.solve().expect("solved");
+        let (step, convex, _) = bound.step().expect("solved");
         assert!(convex);
         assert!(a.dot(&step) <= limit + 1e-9);
         // Continuity: the step moves by about as much as the row asked, not by
@@ -530,7 +540,7 @@ mod tests {
         let mut b = block(0.7);
         b.cones[1] = (Vector2::new(0.0, 0.0), 1e-3);
         let program = Program { blocks: vec![b], rows: vec![], trust_region: 10.0 };
-        let (step, _) = program.solve().expect("solved");
+        let (step, _, _) = program.step().expect("solved");
         assert!(Vector2::new(step[2], step[3]).norm() <= 1e-3 + 1e-8);
     }
 
@@ -584,8 +594,8 @@ mod preferred {
                     rows: vec![],
                     trust_region: trust,
                 };
-                let (plain, _) = program(SVector::zeros()).solve().expect("solved");
-                let (with, _) = program(p).solve().expect("solved");
+                let (plain, _, _) = program(SVector::zeros()).step().expect("solved");
+                let (with, _, _) = program(p).step().expect("solved");
                 let jm = DMatrix::from_fn(6, 6, |r, c| j[(r, c)]);
                 let seen = |d: &DVector<f64>| &jm * d;
                 if trust == 10.0 {
