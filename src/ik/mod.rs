@@ -28,7 +28,7 @@ use nalgebra::{DVector, Vector2};
 use std::fmt;
 use std::str::FromStr;
 use std::time::{Duration, Instant};
-use step::{ArmBlock, Program, Row};
+use step::{ArmBlock, FILLED, Program, Row};
 
 /// What the tool must do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -764,7 +764,7 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
         let trust_used = trust;
         trust = if misled {
             (trust * alpha).max(1e-6)
-        } else if alpha == 1.0 && step.amax() >= 0.99 * trust {
+        } else if alpha == 1.0 && step.amax() >= FILLED * trust {
             (2.0 * trust).min(settings.trust_region)
         } else {
             trust
@@ -783,7 +783,9 @@ fn run(requests: &[Request], obstacle: Option<&Obstacle>, settings: &Settings) -
                 }
                 // An escape, or a useful step that the trust region cut short (the
                 // arm is still travelling), starts the history afresh.
-                let travelling = !misled && alpha == 1.0 && step.amax() >= 0.99 * trust_used && gain > 1e-3 * before;
+                // (A fitted step fills the region to `FILLED` only: at 0.99 here,
+                // many of them neither counted as cut short nor let the region grow.)
+                let travelling = !misled && alpha == 1.0 && step.amax() >= FILLED * trust_used && gain > 1e-3 * before;
                 if escaping || travelling {
                     history.clear();
                 }

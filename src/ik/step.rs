@@ -60,6 +60,9 @@ pub(super) enum StepError {
 /// Feasibility slack for the direct step's check: the convex program's own tolerance.
 const SLACK: f64 = 1e-12;
 
+/// A step fitted to the trust region fills it to this share at least.
+pub(super) const FILLED: f64 = 0.98;
+
 impl Program {
     fn size(&self) -> usize {
         DOF * self.blocks.len()
@@ -115,7 +118,7 @@ impl Program {
         Program { blocks, rows, trust_region: self.trust_region }
     }
 
-    /// The damped step whose largest coordinate is the trust region (within 2 %),
+    /// The damped step whose largest coordinate is the trust region (to `FILLED`),
     /// by bisection on the extra damping, and that damping; `free` is the
     /// undamped one, too long.
     fn fitted(&self, free: &DVector<f64>) -> (DVector<f64>, f64) {
@@ -134,7 +137,7 @@ impl Program {
             } else {
                 best = (d, mu);
                 high = mu;
-                if longest >= 0.98 * trust {
+                if longest >= FILLED * trust {
                     break;
                 }
             }
