@@ -1529,7 +1529,7 @@ impl Console {
             self.halt("the pack reports a fault");
             self.disarm();
             let key = self.key(Action::ClearFault);
-            self.say(format!("the pack reports a fault: see the motor table; clear it ({key}) once the cause is gone"));
+            self.say(format!("the pack reports a fault: {}; clear it ({key}) once the cause is gone", faulted_motors(&self.profile, &t)));
         } else if self.arming.is_some() && self.enable_acked && t.state == PackState::Armed {
             self.arming = None;
             self.armed = true;
@@ -1855,5 +1855,25 @@ impl Console {
 
     fn hold_setpoint(&self) -> Setpoint {
         Setpoint { time_us: (self.now * 1e6) as u64, positions: self.commanded, spindle_rpm: 0, flags: 0 }
+    }
+}
+
+/// The motors in fault, by id, what they drive and their error bits ("motor
+/// 7 (left middle 1) BUS"); the motor table's word when none says why.
+fn faulted_motors(profile: &crate::profile::Profile, t: &Telemetry) -> String {
+    let faulted: Vec<String> = t
+        .motors
+        .iter()
+        .enumerate()
+        .filter(|(_, m)| m.errors & crate::link::protocol::errors::FAULTS != 0)
+        .map(|(i, m)| {
+            let id = (i + 1) as u8;
+            format!("motor {id} ({}) {}", super::view::motor_label(profile, id), super::view::error_names(m.errors))
+        })
+        .collect();
+    match faulted.len() {
+        0 => "see the motor table".into(),
+        1..=3 => faulted.join(", "),
+        n => format!("{} and {} more (see the motor table)", faulted[..2].join(", "), n - 2),
     }
 }

@@ -748,7 +748,7 @@ fn cable_name(arm: &crate::profile::Arm, c: usize) -> String {
 }
 
 /// What each motor drives, by id.
-fn motor_label(profile: &Profile, id: u8) -> String {
+pub fn motor_label(profile: &Profile, id: u8) -> String {
     for arm in &profile.arms {
         if let Some(c) = arm.cables.iter().position(|c| c.motor == id) {
             return cable_name(arm, c);

@@ -303,7 +303,10 @@ pub fn spawn<B: Bus + 'static>(pack: Pack<B>, wire: PackWire, impairments: Impai
 }
 
 /// An in-process mock pack and the console's link to it.
-pub fn in_process(pack: Pack, impairments: Impairments) -> (crate::link::transport::Link, Running) {
+pub fn in_process<B: Bus + 'static>(
+    pack: Pack<B>,
+    impairments: Impairments,
+) -> (crate::link::transport::Link, Running<B>) {
     let (console, pack_end) = Channel::pair();
     let key = crate::link::auth::Key::unauthenticated();
     let running = spawn(pack, PackWire::Channel(pack_end), impairments);

@@ -57,14 +57,24 @@ pub struct Live {
 impl Live {
     /// Start the controller on `link` at `rate_hz`, recording to `record` if given.
     pub fn start(link: Link, rate_hz: f64, record: Option<&std::path::Path>) -> Live {
-        let profile = Profile::builtin().expect("valid");
+        Live::start_with(Profile::builtin().expect("valid"), BUILTIN_TEXT, link, rate_hz, record)
+    }
+
+    /// The same with `profile` (written as `text`, for the recording).
+    pub fn start_with(
+        profile: Profile,
+        text: &str,
+        link: Link,
+        rate_hz: f64,
+        record: Option<&std::path::Path>,
+    ) -> Live {
         let mut console = Console::new(profile);
         let recorder = record.map(|path| {
             let about = SessionRecord {
                 version: "test".into(),
                 link: "test".into(),
                 profile_source: "built-in".into(),
-                profile_toml: BUILTIN_TEXT.into(),
+                profile_toml: text.into(),
             };
             Arc::new(Recorder::start(path, about, QUEUE).expect("a recording"))
         });
