@@ -164,6 +164,104 @@ impl Decoder {
     }
 }
 
+/// One servo's part of a Fast Sync Read answer: its error byte, its id and
+/// its data, in that order on the wire, then a CRC.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Slot {
+    pub error: u8,
+    pub id: u8,
+    pub data: Vec<u8>,
+}
+
+/// Fast Sync Read (0x8A): the request is a sync read's (address, length, the
+/// ids); the answer is ONE status packet, id 0xFE, instruction 0x55, that the
+/// servos build in turn. The first servo sends the header, the length of the
+/// whole packet (`1 + N (L + 4)`: the instruction and N slots) and its slot;
+/// each slot is `[error, id, data (L), crc_l, crc_h]`, the first slot's error
+/// byte being the packet's error field, and each slot's CRC is the CRC-16 of
+/// every byte from the header to the end of its data: the last slot's CRC is
+/// the packet's. `8 + N (L + 4)` bytes in all. The answer is not byte-stuffed.
+///
+/// Source: the ROBOTIS e-manual, Protocol 2.0, "Fast Sync Read (0x8A)" (a
+/// newer docs/en/dxl/protocol2.md of ROBOTIS-GIT/emanual than the one without
+/// the section): its table of parameters, its notes ("CRC values are used for
+/// internal calculation in DYNAMIXEL ... check CRC only at the end"; "Fast
+/// Sync Read Status Packet does not perform Byte Stuffing"), and its example
+/// of ids 3, 7, 4 (checked below byte for byte, the slot CRCs included). The
+/// master side agrees: ROBOTIS DynamixelSDK `GroupFastSyncRead::rxPacket`
+/// (error at 8, id at 9, data at 10, a stride of L + 4, the stuffing not
+/// removed) and Dynamixel2Arduino `fast_parse_dxl2_0_packet` (one CRC over
+/// the whole packet, the slots' CRCs skipped).
+///
+/// The parts each servo puts on the wire, in order, for `listed` servos named
+/// in the request (the length field counts them all) of which `slots` answer.
+pub fn fast_status_parts(listed: usize, length: usize, slots: &[Slot]) -> Vec<Vec<u8>> {
+    // At most 253 servos of at most a few hundred bytes: inside a u16.
+    let total = 1 + listed * (length + 4);
+    let mut wire = Vec::with_capacity(total + 7);
+    wire.extend_from_slice(&HEADER);
+    wire.push(BROADCAST);
+    wire.extend_from_slice(&(total as u16).to_le_bytes());
+    wire.push(instruction::STATUS);
+    let mut parts = Vec::with_capacity(slots.len());
+    let mut start = 0;
+    for slot in slots {
+        wire.push(slot.error);
+        wire.push(slot.id);
+        wire.extend_from_slice(&slot.data);
+        let crc = CRC.checksum(&wire);
+        wire.extend_from_slice(&crc.to_le_bytes());
+        parts.push(wire[start..].to_vec());
+        start = wire.len();
+    }
+    parts
+}
+
+/// Why bytes read were not the Fast Sync Read answer asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum FastReadError {
+    #[error("the answer has {got} bytes, {expected} expected (a servo did not answer its turn)")]
+    Length { expected: usize, got: usize },
+    #[error("the answer does not start with a status header for id 0xFE")]
+    Header,
+    #[error("slot {slot}'s CRC does not match the bytes before it")]
+    BadCrc { slot: usize },
+    #[error("slot {slot} holds id {got}, id {expected} expected")]
+    WrongId { slot: usize, expected: u8, got: u8 },
+}
+
+/// The master's side: the slots of a Fast Sync Read answer `wire` (as it
+/// came, not unstuffed) to a request naming `ids` for `length` bytes each,
+/// every slot's CRC checked.
+pub fn decode_fast_status(wire: &[u8], ids: &[u8], length: usize) -> Result<Vec<Slot>, FastReadError> {
+    let expected = 8 + ids.len() * (length + 4);
+    if wire.len() != expected {
+        return Err(FastReadError::Length { expected, got: wire.len() });
+    }
+    let total = u16::from_le_bytes([wire[5], wire[6]]);
+    if wire[..4] != HEADER
+        || wire[4] != BROADCAST
+        || wire[7] != instruction::STATUS
+        || usize::from(total) + 7 != expected
+    {
+        return Err(FastReadError::Header);
+    }
+    let mut slots = Vec::with_capacity(ids.len());
+    for (slot, &id) in ids.iter().enumerate() {
+        let at = 8 + slot * (length + 4);
+        let end = at + 2 + length;
+        if CRC.checksum(&wire[..end]).to_le_bytes() != [wire[end], wire[end + 1]] {
+            return Err(FastReadError::BadCrc { slot });
+        }
+        if wire[at + 1] != id {
+            return Err(FastReadError::WrongId { slot, expected: id, got: wire[at + 1] });
+        }
+        slots.push(Slot { error: wire[at], id, data: wire[at + 2..end].to_vec() });
+    }
+    Ok(slots)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -211,6 +309,47 @@ mod tests {
             assert_eq!(packet.encode(), wire, "{packet:?}");
             assert_eq!(Decoder::default().push(&wire), [Ok(packet.clone())], "{bytes}");
         }
+    }
+
+    /// The manual's Fast Sync Read example: present position of ids 3, 7 and 4
+    /// (166, 2079, 1023), the request and each servo's part of the answer.
+    #[test]
+    fn fast_sync_read_is_the_manuals_bytes() {
+        let request = Packet::new(BROADCAST, instruction::FAST_SYNC_READ, vec![0x84, 0, 4, 0, 3, 7, 4]);
+        assert_eq!(request.encode(), hex("FF FF FD 00 FE 0A 00 8A 84 00 04 00 03 07 04 20 F2"));
+        let slot = |id: u8, value: u32| Slot { error: 0, id, data: value.to_le_bytes().to_vec() };
+        let slots = [slot(3, 166), slot(7, 2079), slot(4, 1023)];
+        let parts = fast_status_parts(3, 4, &slots);
+        assert_eq!(parts[0], hex("FF FF FD 00 FE 19 00 55 00 03 A6 00 00 00 84 08"));
+        assert_eq!(parts[1], hex("00 07 1F 08 00 00 16 CA"));
+        assert_eq!(parts[2], hex("00 04 FF 03 00 00 D1 9E"));
+        let wire = parts.concat();
+        assert_eq!(wire.len(), 8 + 3 * (4 + 4));
+        assert_eq!(decode_fast_status(&wire, &[3, 7, 4], 4), Ok(slots.to_vec()));
+        // It frames and checks as one status packet: the CRC is over it all,
+        // and the last slot's CRC is the packet's (3 x 8 bytes less 2).
+        let Ok(one) = &Decoder::default().push(&wire)[0] else { panic!("one packet") };
+        assert_eq!((one.id, one.instruction, one.params.len()), (BROADCAST, instruction::STATUS, 22));
+        // A servo that does not answer its turn leaves the packet short.
+        let short = parts[..2].concat();
+        assert_eq!(decode_fast_status(&short, &[3, 7, 4], 4), Err(FastReadError::Length { expected: 32, got: 24 }));
+        let mut bad = wire.clone();
+        bad[11] ^= 0x40;
+        assert_eq!(decode_fast_status(&bad, &[3, 7, 4], 4), Err(FastReadError::BadCrc { slot: 0 }));
+        assert_eq!(
+            decode_fast_status(&wire, &[3, 8, 4], 4),
+            Err(FastReadError::WrongId { slot: 1, expected: 8, got: 7 })
+        );
+    }
+
+    #[test]
+    fn a_fast_answer_is_not_stuffed() {
+        // Data that holds FF FF FD goes out as it is, and comes back as it was.
+        let slot = Slot { error: 0, id: 1, data: vec![0xFF, 0xFF, 0xFD, 0x00] };
+        let wire = fast_status_parts(1, 4, std::slice::from_ref(&slot)).concat();
+        assert_eq!(wire.len(), 16);
+        assert_eq!(&wire[10..14], &[0xFF, 0xFF, 0xFD, 0x00]);
+        assert_eq!(decode_fast_status(&wire, &[1], 4), Ok(vec![slot]));
     }
 
     #[test]

@@ -4,14 +4,23 @@
 //! table elsewhere; this is the protocol side alone, pure.
 
 use super::packet::{BROADCAST, Packet, instruction};
-use super::table::{FIRMWARE_VERSION, HARDWARE_ERROR_STATUS, ID, MODEL_NUMBER, STATUS_RETURN_LEVEL, Table};
+use super::table::{
+    BUS_WATCHDOG, FIRMWARE_VERSION, GOAL_CURRENT, GOAL_POSITION, GOAL_PWM, GOAL_VELOCITY, HARDWARE_ERROR_STATUS, ID,
+    Item, MAX_POSITION_LIMIT, MIN_POSITION_LIMIT, MODEL_NUMBER, OPERATING_MODE, POSITION, PROFILE_ACCELERATION,
+    PROFILE_VELOCITY, STATUS_RETURN_LEVEL, Table, VELOCITY_LIMIT,
+};
 
 /// Bit 7 of a status packet's error byte: a hardware error is latched (read
 /// address 70 for which).
 pub const ALERT: u8 = 0x80;
 /// Error numbers of a status packet.
 pub const INSTRUCTION_ERROR: u8 = 0x02;
+pub const DATA_RANGE_ERROR: u8 = 0x04;
 pub const DATA_LENGTH_ERROR: u8 = 0x05;
+pub const DATA_LIMIT_ERROR: u8 = 0x06;
+
+/// Bus Watchdog (98) while its error is latched: -1 (X-series manual, Bus Watchdog).
+pub const WATCHDOG_ERROR: u32 = 0xFF;
 
 /// What a servo does with an instruction packet.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -24,7 +33,12 @@ pub enum Answer {
     /// It reboots (its answer, if any, first): its table returns to what it
     /// keeps over a power cycle, and a latched hardware error clears.
     Reboot(Option<Packet>),
+    /// Its part of a fast sync read's one status packet (the bus puts the
+    /// parts together, see `packet::fast_status`).
+    Slot(Slot),
 }
+
+pub use super::packet::Slot;
 
 /// The answer of the servo with `table` to `packet`.
 pub fn answer(table: &mut Table, packet: &Packet) -> Answer {
@@ -33,16 +47,28 @@ pub fn answer(table: &mut Table, packet: &Packet) -> Answer {
     let alert = if table.get(HARDWARE_ERROR_STATUS) != 0 { ALERT } else { 0 };
     let p = &packet.params;
     let status = |error: u8, data: &[u8]| Packet::status(id, error | alert, data);
-    // A sync read names its servos: each answers for itself, broadcast or not.
-    if packet.instruction == instruction::SYNC_READ && packet.id == BROADCAST {
-        if p.len() < 4 || !p[4..].contains(&id) {
+    // A sync read names its servos: each answers for itself, broadcast or
+    // not, if its status return level lets it answer reads (1 or 2).
+    let sync_read = packet.instruction == instruction::SYNC_READ;
+    if (sync_read || packet.instruction == instruction::FAST_SYNC_READ) && packet.id == BROADCAST {
+        if p.len() < 4 || !p[4..].contains(&id) || level == 0 {
             return Answer::Silent;
         }
         let (address, length) = (u16::from_le_bytes([p[0], p[1]]), u16::from_le_bytes([p[2], p[3]]));
-        return Answer::Status(match table.read(address, length) {
-            Ok(data) => status(0, &data),
-            Err(refusal) => status(refusal as u8, &[]),
-        });
+        let read = table.read(address, length);
+        if sync_read {
+            return Answer::Status(match read {
+                Ok(data) => status(0, &data),
+                Err(refusal) => status(refusal as u8, &[]),
+            });
+        }
+        // A refused fast read keeps its slot's width (zeros), so that the
+        // servos after it stay where the master looks for them.
+        let (error, data) = match read {
+            Ok(data) => (0, data),
+            Err(refusal) => (refusal as u8, vec![0; usize::from(length)]),
+        };
+        return Answer::Slot(Slot { error: error | alert, id, data });
     }
     if packet.instruction == instruction::SYNC_WRITE && packet.id == BROADCAST {
         // Its own slice of the list, if it is in it; never an answer.
@@ -50,7 +76,7 @@ pub fn answer(table: &mut Table, packet: &Packet) -> Answer {
             let length = usize::from(u16::from_le_bytes([p[2], p[3]]));
             let address = u16::from_le_bytes([p[0], p[1]]);
             if let Some(mine) = p[4..].chunks_exact(1 + length).find(|c| c[0] == id) {
-                let _ = table.write(address, &mine[1..]);
+                let _ = write(table, address, &mine[1..]);
             }
         }
         return Answer::Silent;
@@ -79,9 +105,9 @@ pub fn answer(table: &mut Table, packet: &Packet) -> Answer {
         }
         instruction::WRITE if p.len() > 2 => {
             let address = u16::from_le_bytes([p[0], p[1]]);
-            match table.write(address, &p[2..]) {
+            match write(table, address, &p[2..]) {
                 Ok(()) => say(status(0, &[]), false),
-                Err(refusal) => say(status(refusal as u8, &[]), false),
+                Err(error) => say(status(error, &[]), false),
             }
         }
         instruction::READ | instruction::WRITE => say(status(DATA_LENGTH_ERROR, &[]), false),
@@ -91,6 +117,54 @@ pub fn answer(table: &mut Table, packet: &Packet) -> Answer {
         }),
         _ => say(status(INSTRUCTION_ERROR, &[]), false),
     }
+}
+
+/// A write from the bus: the table's access rules, then the values' rules
+/// of the X-series manual; the error number of a refusal.
+pub fn write(table: &mut Table, address: u16, data: &[u8]) -> Result<(), u8> {
+    let mut next = table.clone();
+    next.write(address, data).map_err(|refusal| refusal as u8)?;
+    let (start, end) = (address, address.saturating_add(u16::try_from(data.len()).unwrap_or(u16::MAX)));
+    let touched = |item: Item| item.address < end && start < item.address + item.size;
+    let goals = [GOAL_PWM, GOAL_CURRENT, GOAL_VELOCITY, GOAL_POSITION];
+    // Bus Watchdog(98): "the Goal Value ... will be changed to read-only-access
+    // ... the Status Packet will send the Data Range Error"; 0 clears it, and
+    // 1 ~ 127 are the values it takes.
+    if table.get(BUS_WATCHDOG) == WATCHDOG_ERROR && goals.into_iter().any(touched) {
+        return Err(DATA_RANGE_ERROR);
+    }
+    if touched(BUS_WATCHDOG) {
+        let value = next.get(BUS_WATCHDOG);
+        let clearing = table.get(BUS_WATCHDOG) != WATCHDOG_ERROR || value == 0;
+        if value > 127 || !clearing {
+            return Err(DATA_RANGE_ERROR);
+        }
+    }
+    // Profile Velocity(112), Profile Acceleration(108): 0 ~ 32767.
+    for item in [PROFILE_VELOCITY, PROFILE_ACCELERATION] {
+        if touched(item) && next.get(item) > 32767 {
+            return Err(DATA_RANGE_ERROR);
+        }
+    }
+    // Goal Position(116): within the position limits in position mode (3);
+    // +-1,048,575 (256 turns) in the extended modes, where the limits are
+    // not used. Goal Velocity(104): within +-Velocity Limit(44).
+    if touched(GOAL_POSITION) {
+        let goal = i64::from(next.signed(GOAL_POSITION));
+        if next.get(OPERATING_MODE) == u32::from(POSITION) {
+            let (min, max) = (i64::from(next.signed(MIN_POSITION_LIMIT)), i64::from(next.signed(MAX_POSITION_LIMIT)));
+            if goal < min || goal > max {
+                return Err(DATA_LIMIT_ERROR);
+            }
+        } else if goal.abs() > 1_048_575 {
+            return Err(DATA_RANGE_ERROR);
+        }
+    }
+    if touched(GOAL_VELOCITY) && i64::from(next.signed(GOAL_VELOCITY)).abs() > i64::from(next.get(VELOCITY_LIMIT)) {
+        return Err(DATA_LIMIT_ERROR);
+    }
+    *table = next;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -28,7 +28,14 @@ pub const RETURN_DELAY_TIME: Item = item("return delay time", 9, 1, true);
 pub const DRIVE_MODE: Item = item("drive mode", 10, 1, true);
 pub const OPERATING_MODE: Item = item("operating mode", 11, 1, true);
 pub const HOMING_OFFSET: Item = item("homing offset", 20, 4, true);
+/// In units of 0.229 rpm: Moving (122) is 1 above it.
+pub const MOVING_THRESHOLD: Item = item("moving threshold", 24, 4, true);
 pub const TEMPERATURE_LIMIT: Item = item("temperature limit", 31, 1, true);
+/// In units of 0.1 V.
+pub const MAX_VOLTAGE_LIMIT: Item = item("max voltage limit", 32, 2, true);
+pub const MIN_VOLTAGE_LIMIT: Item = item("min voltage limit", 34, 2, true);
+pub const PWM_LIMIT: Item = item("pwm limit", 36, 2, true);
+/// In units of about 2.69 mA (XM430).
 pub const CURRENT_LIMIT: Item = item("current limit", 38, 2, true);
 pub const ACCELERATION_LIMIT: Item = item("acceleration limit", 40, 4, true);
 pub const VELOCITY_LIMIT: Item = item("velocity limit", 44, 4, true);
@@ -44,8 +51,13 @@ pub const VELOCITY_P_GAIN: Item = item("velocity p gain", 78, 2, true);
 pub const POSITION_P_GAIN: Item = item("position p gain", 84, 2, true);
 /// In units of 20 ms; 0 is off.
 pub const BUS_WATCHDOG: Item = item("bus watchdog", 98, 1, true);
+pub const GOAL_PWM: Item = item("goal pwm", 100, 2, true);
+pub const GOAL_CURRENT: Item = item("goal current", 102, 2, true);
+/// In units of 0.229 rpm.
 pub const GOAL_VELOCITY: Item = item("goal velocity", 104, 4, true);
+/// In units of 214.577 rev/min^2; 0 is unlimited.
 pub const PROFILE_ACCELERATION: Item = item("profile acceleration", 108, 4, true);
+/// In units of 0.229 rpm; 0 is unlimited.
 pub const PROFILE_VELOCITY: Item = item("profile velocity", 112, 4, true);
 pub const GOAL_POSITION: Item = item("goal position", 116, 4, true);
 pub const REALTIME_TICK: Item = item("realtime tick", 120, 2, false);
@@ -61,7 +73,7 @@ pub const PRESENT_INPUT_VOLTAGE: Item = item("present input voltage", 144, 2, fa
 pub const PRESENT_TEMPERATURE: Item = item("present temperature", 146, 1, false);
 
 /// Every item the simulation keeps, in address order.
-pub const ITEMS: [Item; 38] = [
+pub const ITEMS: [Item; 44] = [
     MODEL_NUMBER,
     FIRMWARE_VERSION,
     ID,
@@ -70,7 +82,11 @@ pub const ITEMS: [Item; 38] = [
     DRIVE_MODE,
     OPERATING_MODE,
     HOMING_OFFSET,
+    MOVING_THRESHOLD,
     TEMPERATURE_LIMIT,
+    MAX_VOLTAGE_LIMIT,
+    MIN_VOLTAGE_LIMIT,
+    PWM_LIMIT,
     CURRENT_LIMIT,
     ACCELERATION_LIMIT,
     VELOCITY_LIMIT,
@@ -85,6 +101,8 @@ pub const ITEMS: [Item; 38] = [
     VELOCITY_P_GAIN,
     POSITION_P_GAIN,
     BUS_WATCHDOG,
+    GOAL_PWM,
+    GOAL_CURRENT,
     GOAL_VELOCITY,
     PROFILE_ACCELERATION,
     PROFILE_VELOCITY,
@@ -102,6 +120,8 @@ pub const ITEMS: [Item; 38] = [
     PRESENT_TEMPERATURE,
 ];
 
+/// Operating mode 3: position, one turn within the position limits (the factory mode).
+pub const POSITION: u8 = 3;
 /// Operating mode 4: extended position, multi-turn (a winch).
 pub const EXTENDED_POSITION: u8 = 4;
 /// Operating mode 1: velocity (a spindle on a servo).
@@ -137,11 +157,15 @@ pub struct Table {
 }
 
 /// The manual's initial values (XM430-W350) that are not 0.
-const FACTORY: [(Item, u32); 12] = [
+const FACTORY: [(Item, u32); 18] = [
     (BAUD_RATE, 1),
     (RETURN_DELAY_TIME, 250),
     (OPERATING_MODE, 3),
+    (MOVING_THRESHOLD, 10),
     (TEMPERATURE_LIMIT, 80),
+    (MAX_VOLTAGE_LIMIT, 160),
+    (MIN_VOLTAGE_LIMIT, 95),
+    (PWM_LIMIT, 885),
     (CURRENT_LIMIT, 1193),
     (ACCELERATION_LIMIT, 32767),
     (VELOCITY_LIMIT, 350),
@@ -150,6 +174,9 @@ const FACTORY: [(Item, u32); 12] = [
     (STATUS_RETURN_LEVEL, 2),
     (VELOCITY_P_GAIN, 100),
     (POSITION_P_GAIN, 800),
+    // "-" in the manual: the opmode note resets them to the PWM and current limits.
+    (GOAL_PWM, 885),
+    (GOAL_CURRENT, 1193),
 ];
 
 /// The table's extent: the last item's end.
@@ -165,6 +192,15 @@ impl Table {
         for (item, value) in FACTORY {
             table.set(item, value);
         }
+        table
+    }
+
+    /// The table a reboot leaves: what the EEPROM area keeps, and the RAM
+    /// area's initial values (torque off, no hardware error).
+    pub fn rebooted(&self) -> Table {
+        let mut table = Table::new(self.get(MODEL_NUMBER) as u16, self.get(ID) as u8);
+        let eeprom = usize::from(TORQUE_ENABLE.address);
+        table.bytes[..eeprom].copy_from_slice(&self.bytes[..eeprom]);
         table
     }
 
