@@ -1,6 +1,9 @@
 //! How long one bus cycle takes, computed from the bytes on the wire and the
 //! servos' return delay: a sync write of every goal, then a sync read of
-//! every servo's state, each servo answering in turn after its return delay.
+//! every servo's state, each servo answering in turn after its return delay,
+//! or a fast sync read, one packet the servos build in turn after the first
+//! one's return delay (each later servo sends its slot right after the one
+//! before it: the manual gives no delay between slots).
 //! A byte is 10 bits on the wire (8N1). Byte stuffing can add one byte per
 //! `FF FF FD` in a packet; the figures here are without it.
 
@@ -30,6 +33,15 @@ pub fn status_bytes(length: usize) -> usize {
     OVERHEAD + 1 + length
 }
 
+/// Bytes of a fast sync read's one answer from `servos` servos of `length`
+/// bytes each: `8 + N (L + 4)` (never stuffed).
+pub fn fast_status_bytes(servos: usize, length: usize) -> usize {
+    8 + servos * (length + 4)
+}
+
+/// The baud rates the budget is given for (the X-series take 1, 2, 3 and 4 Mbps).
+pub const RATES: [u32; 4] = [1_000_000, 2_000_000, 3_000_000, 4_000_000];
+
 impl Bus {
     /// Seconds `bytes` take on the wire.
     pub fn seconds(&self, bytes: usize) -> f64 {
@@ -43,6 +55,14 @@ impl Bus {
         let request = self.seconds(sync_read_request_bytes(servos));
         let answers = servos as f64 * (self.return_delay_us * 1e-6 + self.seconds(status_bytes(read_length)));
         write + request + answers
+    }
+
+    /// One cycle with a fast sync read, s: the request is a sync read's.
+    pub fn fast_cycle(&self, servos: usize, write_length: usize, read_length: usize) -> f64 {
+        let write = self.seconds(sync_write_bytes(servos, write_length));
+        let request = self.seconds(sync_read_request_bytes(servos));
+        let answer = self.return_delay_us * 1e-6 + self.seconds(fast_status_bytes(servos, read_length));
+        write + request + answer
     }
 }
 
@@ -87,5 +107,24 @@ mod tests {
         assert!((at(4_000_000, 0.0) - 2.17e-3).abs() < 1e-9);
         // The factory return delay (250 x 2 us) adds 10 ms over twenty servos.
         assert!((at(1_000_000, 500.0) - 18.68e-3).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_fast_sync_read_is_one_packet_of_8_plus_n_l_plus_4_bytes() {
+        use crate::dynamixel::packet::{Slot, fast_status_parts};
+        for (servos, length) in [(1, 4), (3, 4), (20, 25)] {
+            let slots: Vec<Slot> = (1..=servos as u8).map(|id| Slot { error: 0, id, data: vec![0; length] }).collect();
+            assert_eq!(fast_status_parts(servos, length, &slots).concat().len(), fast_status_bytes(servos, length));
+        }
+        // The manual's example: 3 servos, 4 bytes, 32 bytes back.
+        assert_eq!(fast_status_bytes(3, 4), 32);
+        // 20 servos, 25 bytes: 114 + 34 + 588 = 736 bytes; 10 us a byte at 1 Mbps.
+        let at = |baud, delay| Bus { baud, return_delay_us: delay }.fast_cycle(20, 4, 25);
+        let expected = [7.36e-3, 3.68e-3, 2.453_333e-3, 1.84e-3];
+        for (baud, ms) in RATES.into_iter().zip(expected) {
+            assert!((at(baud, 0.0) - ms).abs() < 1e-8, "{baud}: {}", at(baud, 0.0));
+        }
+        // One return delay, not twenty.
+        assert!((at(1_000_000, 500.0) - 7.86e-3).abs() < 1e-9);
     }
 }
