@@ -6,6 +6,13 @@
 //! servos of a sync read one after the other in the order the request names
 //! them, a fast sync read as one packet the servos build in turn.
 //!
+//! Where the manual says nothing, the bus does this: an instruction with a
+//! bad CRC is counted and dropped (no servo answers it); in a sync read the
+//! servos after a silent one still answer, each after its return delay from
+//! the end of the last status on the wire; in a fast sync read a silent
+//! servo ends the packet (the servos after it wait for a turn that never
+//! comes), so the master gets the bytes before it and times out.
+//!
 //! A pty has no baud rate of its own: the thread holds each answer back
 //! until the moment its last byte would have arrived on a real bus, and an
 //! instruction is taken as arriving once the bus is free and its bytes have
@@ -328,5 +335,16 @@ mod tests {
         assert!(start.elapsed() >= Duration::from_micros(740), "{:?}", start.elapsed());
         assert_eq!(got, [Ok(Packet::status(1, 0, &[0xFC, 0x03, super::super::sim::FIRMWARE]))]);
         assert_eq!(bus.seen().instructions, 1);
+        // A bad CRC: counted, not answered.
+        let mut bad = Packet::new(1, instruction::PING, vec![]).encode();
+        bad[8] ^= 0xFF;
+        port.write_all(&bad).expect("write");
+        let start = Instant::now();
+        while bus.seen().bad_packets == 0 {
+            assert!(start.elapsed() < Duration::from_secs(5));
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let seen = bus.seen();
+        assert_eq!((seen.instructions, seen.statuses, seen.bytes_in, seen.bytes_out), (1, 1, 20, 14));
     }
 }
