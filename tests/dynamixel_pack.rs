@@ -69,6 +69,11 @@ fn servo_positions(bus: &SimBus) -> Vec<f64> {
     (1..=19).map(|id| bus.with_servo(id, |s| s.position()).expect("on the bus")).collect()
 }
 
+/// A fault's cause removed: a cycle or two for the pack to see it gone.
+async fn settle() {
+    tokio::time::sleep(Duration::from_millis(200)).await;
+}
+
 fn torque(bus: &SimBus, id: u8) -> u32 {
     bus.with_servo(id, |s| s.table().get(TORQUE_ENABLE)).expect("on the bus")
 }
@@ -77,9 +82,11 @@ fn torque(bus: &SimBus, id: u8) -> u32 {
 /// per mm (4096 a turn of a 10 mm drum).
 fn speed_limits(profile: &Profile) -> [f64; MOTORS] {
     std::array::from_fn(|i| {
-        profile.motors.iter().find(|m| usize::from(m.id) == i + 1).map_or(0.0, |m| {
-            m.speed_limit * f64::from(m.counts_per_rev) / (2.0 * std::f64::consts::PI * m.drum_radius)
-        })
+        profile
+            .motors
+            .iter()
+            .find(|m| usize::from(m.id) == i + 1)
+            .map_or(0.0, |m| m.speed_limit * f64::from(m.counts_per_rev) / (2.0 * std::f64::consts::PI * m.drum_radius))
     })
 }
 
@@ -90,7 +97,12 @@ async fn the_sample_removal_runs_on_dynamixel_servos_within_travel_and_speed() {
     let before = servo_positions(&s.bus);
     s.live.char('A');
     s.live.until("armed", 5.0, |c| c.armed).await;
-    assert!((1..=20).all(|id| torque(&s.bus, id) == 1), "torque on every servo once armed");
+    // The torque goes on within a bus cycle of the pack's enable.
+    let armed = Instant::now();
+    while !(1..=20).all(|id| torque(&s.bus, id) == 1) {
+        assert!(armed.elapsed() < Duration::from_secs(1), "torque on every servo once armed");
+        std::thread::sleep(Duration::from_millis(5));
+    }
     // Arming moves nothing: each servo's goal was its present position.
     tokio::time::sleep(Duration::from_millis(300)).await;
     for (b, a) in before.iter().zip(servo_positions(&s.bus)) {
@@ -100,7 +112,7 @@ async fn the_sample_removal_runs_on_dynamixel_servos_within_travel_and_speed() {
     let sequence = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/paths/sample-removal.toml");
     s.live.load(&sequence).await;
     s.live.char('r');
-    let limits = s.limits.clone();
+    let limits = s.limits;
     let speeds = speed_limits(&profile());
     let mut frames = 0u64;
     let mut fastest = [0.0f64; MOTORS];
@@ -114,7 +126,7 @@ async fn the_sample_removal_runs_on_dynamixel_servos_within_travel_and_speed() {
                 let [low, high] = limits.motors[i].travel;
                 assert!((low..=high).contains(&m.position), "motor {} at {} outside {low}..{high}", i + 1, m.position);
                 fastest[i] = fastest[i].max(f64::from(m.velocity.abs()));
-                assert_eq!(m.errors & errors::FAULTS, 0, "motor {} faulted: {:?}", i + 1, c.log);
+                assert_eq!(m.errors & errors::FAULTS, 0, "motor {} faulted ({:#x}): {:?}", i + 1, m.errors, c.log);
             }
             assert_ne!(t.state, PackState::Fault, "{:?}", c.log);
         }
@@ -178,6 +190,7 @@ async fn a_missing_servo_refuses_arming_and_is_named_until_it_answers() {
     assert!((1..=19).all(|id| torque(&s.bus, id) == 0), "no torque while a servo is missing");
     // It answers again: clear fault, and it may arm.
     s.bus.with_servo(12, |sv| sv.restore());
+    settle().await;
     s.live.char('c');
     s.live.until("fault cleared", 5.0, |c| c.pack.as_ref().is_some_and(|t| t.state == PackState::Idle)).await;
     until_ready(&s).await;
@@ -200,6 +213,7 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
     s.live.until("the pack in fault", 2.0, |c| c.pack.as_ref().is_some_and(|t| t.state == PackState::Fault)).await;
     assert!(!s.live.console().armed);
     s.bus.with_servo(7, |sv| sv.restore());
+    settle().await;
     s.live.char('c');
     s.live.until("cleared", 5.0, |c| c.pack.as_ref().is_some_and(|t| t.state == PackState::Idle)).await;
     until_ready(&s).await;
@@ -211,6 +225,9 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
     s.live
         .until("motor 3 bus fault", 2.0, |c| c.pack.as_ref().is_some_and(|t| t.motors[2].errors & errors::BUS != 0))
         .await;
+    let flagged = s.live.console().pack.map(|t| t.motors.iter().filter(|m| m.errors & errors::BUS != 0).count());
+    assert_eq!(flagged, Some(1), "only the corrupted servo's motor");
+    settle().await;
     s.live.char('c');
     s.live.until("cleared", 5.0, |c| c.pack.as_ref().is_some_and(|t| t.state == PackState::Idle)).await;
     until_ready(&s).await;
@@ -228,6 +245,7 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
     assert!(log.iter().any(|(_, m)| m.contains("fault")), "{log:?}");
     // Cleared only by a reboot, once the cause is gone.
     s.bus.with_servo(5, |sv| sv.restore());
+    settle().await;
     assert_ne!(s.bus.with_servo(5, |sv| sv.table().get(HARDWARE_ERROR_STATUS)), Some(0), "latched in the servo");
     s.live.char('c');
     s.live.until("cleared", 5.0, |c| c.pack.as_ref().is_some_and(|t| t.state == PackState::Idle)).await;
@@ -273,8 +291,8 @@ fn sigterm_takes_the_torque_off() {
     for id in 1..=20 {
         bus.with_servo(id, |s| s.table_mut().set(TORQUE_ENABLE, 1));
     }
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pack.id() as i32), nix::sys::signal::Signal::SIGTERM)
-        .expect("signal");
+    let signalled = std::process::Command::new("kill").args(["-TERM", &pack.id().to_string()]).status();
+    assert!(signalled.is_ok_and(|s| s.success()), "kill -TERM");
     let status = pack.wait().expect("it exits");
     assert!(status.success(), "{status:?}");
     assert!((1..=20).all(|id| torque(&bus, id) == 0), "torque off on every servo");

@@ -1529,7 +1529,10 @@ impl Console {
             self.halt("the pack reports a fault");
             self.disarm();
             let key = self.key(Action::ClearFault);
-            self.say(format!("the pack reports a fault: {}; clear it ({key}) once the cause is gone", faulted_motors(&self.profile, &t)));
+            self.say(format!(
+                "the pack reports a fault: {}; clear it ({key}) once the cause is gone",
+                faulted_motors(&self.profile, &t)
+            ));
         } else if self.arming.is_some() && self.enable_acked && t.state == PackState::Armed {
             self.arming = None;
             self.armed = true;

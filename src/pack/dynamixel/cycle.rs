@@ -79,11 +79,15 @@ const REBOOT_WAIT: Duration = Duration::from_millis(600);
 /// thread takes the torque off (the servos' own bus watchdog covers the
 /// thread itself).
 const PACK_SILENT: Duration = Duration::from_millis(100);
+/// How long past its wire time a sync read's statuses may take to come.
+const READ_SLACK: Duration = Duration::from_millis(20);
 /// How often servos that did not answer their check are tried again.
 const RETRY_CHECK: Duration = Duration::from_secs(1);
 
 pub struct Cycle {
     port: Port,
+    /// A second handle on the port, for reading statuses with our decoder.
+    reader: dynamixel2::serial2::SerialPort,
     servos: Servos,
     shared: Arc<Mutex<Shared>>,
     clock: Instant,
@@ -97,13 +101,21 @@ pub struct Cycle {
     spindle_goal: Option<i32>,
     /// When the pack's step stamp last changed.
     pack_seen: Instant,
+    /// Servos the last check refused (shown as bus until a check passes).
+    unchecked: [bool; MOTORS],
 }
 
 impl Cycle {
-    pub fn new(port: Port, servos: Servos, shared: Arc<Mutex<Shared>>) -> Self {
+    pub fn new(
+        port: Port,
+        reader: dynamixel2::serial2::SerialPort,
+        servos: Servos,
+        shared: Arc<Mutex<Shared>>,
+    ) -> Self {
         let orders = shared.lock().map(|s| s.orders.clone()).unwrap_or_default();
         Cycle {
             port,
+            reader,
             servos,
             shared,
             clock: Instant::now(),
@@ -115,6 +127,7 @@ impl Cycle {
             seen: Seen { not_ready: Some("the servos have not been checked yet".into()), ..Seen::default() },
             spindle_goal: None,
             pack_seen: Instant::now(),
+            unchecked: [false; MOTORS],
         }
     }
 
@@ -192,6 +205,7 @@ impl Cycle {
     /// delay, profile velocity and acceleration, bus watchdog.
     fn check(&mut self) -> Result<(), String> {
         let mut problems = Vec::new();
+        self.unchecked = [false; MOTORS];
         let winches: Vec<_> = self
             .servos
             .winches
@@ -234,7 +248,7 @@ impl Cycle {
             };
             if let Err(why) = answered {
                 if let Some(i) = index {
-                    self.seen.present[i] |= errors::BUS;
+                    self.unchecked[i] = true;
                 }
                 problems.push(why);
                 continue;
@@ -260,7 +274,7 @@ impl Cycle {
             });
             if let Err(why) = set {
                 if let Some(i) = index {
-                    self.seen.present[i] |= errors::BUS;
+                    self.unchecked[i] = true;
                 }
                 problems.push(format!("{who}: {why}: check the servo with DYNAMIXEL Wizard"));
             }
@@ -303,25 +317,14 @@ impl Cycle {
     /// is asked which hardware error.
     fn read(&mut self) {
         let ids = self.servos.ids();
-        let mut answers: Vec<Answer> = Vec::with_capacity(ids.len());
-        let result = self.port.sync_read_cb(&ids, READ_FROM, READ_LENGTH, |r| match r {
-            Ok(r) => answers.push((
-                r.motor_id,
-                Reading::decode(r.data).map(|reading| (r.alert, reading)).ok_or_else(|| "a short block".into()),
-            )),
-            Err(e) => answers.push((0, Err(format!("{e:?}")))),
-        });
-        if let Err(e) = result {
-            tracing::warn!("dynamixel: the sync read could not be sent: {e:?}");
-        }
-        // The crate answers in the list's order, one per id.
+        let answers = self.sync_read(&ids);
         let mut present = [0u16; MOTORS];
         let mut readings = [None; MOTORS];
         let mut spindle = None;
         let mut alerted = Vec::new();
-        for (k, &id) in ids.iter().enumerate() {
+        for &id in &ids {
             let index = self.servos.winches.iter().find(|w| w.id == id).map(|w| w.index);
-            let got = answers.get(k).filter(|(from, r)| *from == id || r.is_err()).map(|(_, r)| r.clone());
+            let got = answers.iter().find(|(from, _)| *from == id).map(|(_, r)| r.clone());
             match got {
                 Some(Ok((alert, mut reading))) => {
                     if let Some(i) = index {
@@ -361,15 +364,83 @@ impl Cycle {
                 }
             }
         }
-        if !self.checked {
-            // Until checked, a servo that was not found stays flagged.
-            for (p, q) in present.iter_mut().zip(self.seen.present) {
-                *p |= q & errors::BUS;
+        // A servo the check refused is a fault, but not one whose cause the
+        // next read can see: a clear fault checks again.
+        for (p, &u) in present.iter_mut().zip(&self.unchecked) {
+            if u && !self.checked {
+                *p |= errors::BUS;
             }
         }
         self.seen.present = present;
         self.seen.readings = readings;
         self.seen.spindle = spindle;
+    }
+
+    /// A sync read of every servo's block, each status taken by the id it
+    /// carries: a servo that does not answer, or whose status fails its CRC,
+    /// is missing from the answers, and only it. (`dynamixel2`'s own sync
+    /// read takes the statuses in the list's order, so one silent servo
+    /// would make every servo after it look wrong.) A refused or short
+    /// block is an answer that says why.
+    fn sync_read(&mut self, ids: &[u8]) -> Vec<Answer> {
+        use dynamixel2::instructions::{instruction_id, packet_id};
+        let mut answers: Vec<Answer> = Vec::with_capacity(ids.len());
+        let sent = self.port.write_instruction(packet_id::BROADCAST, instruction_id::SYNC_READ, 4 + ids.len(), |b| {
+            b[0..2].copy_from_slice(&READ_FROM.to_le_bytes());
+            b[2..4].copy_from_slice(&READ_LENGTH.to_le_bytes());
+            b[4..].copy_from_slice(ids);
+        });
+        if let Err(e) = sent {
+            tracing::warn!("dynamixel: the sync read could not be sent: {e:?}");
+            return answers;
+        }
+        // Every status's wire time (11 bytes and the block at 10 bits a byte)
+        // and return delay, and room for a loaded machine.
+        let each = f64::from(11 + READ_LENGTH) * 10.0 / f64::from(self.port.baud_rate().max(1))
+            + f64::from(self.servos.return_delay) * 2e-6;
+        let deadline = Instant::now() + Duration::from_secs_f64(each * ids.len() as f64) + READ_SLACK;
+        // The statuses are decoded here, not by the crate: dynamixel2 0.9.1
+        // does not unstuff FF FF FF FD FD (a velocity of -1 before a position
+        // whose low byte is FD), which would shift the block.
+        let port = &mut self.reader;
+        let mut decoder = crate::dynamixel::packet::Decoder::default();
+        let mut bytes = [0u8; 1024];
+        while answers.len() < ids.len() {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() || port.set_read_timeout(left).is_err() {
+                break;
+            }
+            let n = match port.read(&mut bytes) {
+                Ok(n) => n,
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => break,
+                Err(e) => {
+                    tracing::warn!("dynamixel: reading the bus: {e}");
+                    break;
+                }
+            };
+            for packet in decoder.push(&bytes[..n]) {
+                // A corrupt status: its servo stays missing; read on.
+                let Ok(p) = packet else { continue };
+                let Some((&error, block)) = p.params.split_first() else { continue };
+                if p.instruction != crate::dynamixel::packet::instruction::STATUS
+                    || !ids.contains(&p.id)
+                    || answers.iter().any(|(from, _)| *from == p.id)
+                {
+                    continue;
+                }
+                // An error number (not the alert bit) refuses the read.
+                let reading = if error & 0x7F != 0 {
+                    Err(format!("the servo refused the read (error {error:#04x})"))
+                } else {
+                    Reading::decode(block)
+                        .filter(|_| block.len() == usize::from(READ_LENGTH))
+                        .map(|r| (error & 0x80 != 0, r))
+                        .ok_or_else(|| format!("a block of {} bytes", block.len()))
+                };
+                answers.push((p.id, reading));
+            }
+        }
+        answers
     }
 
     /// Torque on or off. Arming starts the goals where the servos are, so

@@ -79,10 +79,11 @@ impl DynamixelBus {
         })?;
         let emergency = port.try_clone().map_err(|e| format!("cannot use the DYNAMIXEL bus {path}: {e}"))?;
         let emergency = EmergencyStop { port: Arc::new(Mutex::new(emergency)), ids: servos.ids() };
+        let reader = port.try_clone().map_err(|e| format!("cannot use the DYNAMIXEL bus {path}: {e}"))?;
         // Room for a sync read's statuses, and a fast sync read's one status.
         let port = dynamixel2::Bus::with_buffers(port, vec![0; 4096], vec![0; 1024])
             .map_err(|e| format!("cannot use the DYNAMIXEL bus {path}: {e:?}"))?;
-        let mut bus = Self::start(port, servos);
+        let mut bus = Self::start(port, reader, servos);
         bus.emergency = Some(emergency);
         Ok(bus)
     }
@@ -93,9 +94,9 @@ impl DynamixelBus {
         self.emergency.clone()
     }
 
-    fn start(port: cycle::Port, servos: Servos) -> Self {
+    fn start(port: cycle::Port, reader: dynamixel2::serial2::SerialPort, servos: Servos) -> Self {
         let shared = Arc::new(Mutex::new(Shared { orders: Orders::default(), seen: Seen::default() }));
-        let cycle = Cycle::new(port, servos.clone(), shared.clone());
+        let cycle = Cycle::new(port, reader, servos.clone(), shared.clone());
         let thread = std::thread::Builder::new().name("dynamixel bus".into()).spawn(move || cycle.run()).ok();
         let mut driven = [false; MOTORS];
         for w in &servos.winches {
@@ -143,8 +144,12 @@ impl Bus for DynamixelBus {
             self.seen = s.seen.clone();
             s.orders.stepped = now;
         }
+        // Until the bus has carried out a clear, what it saw is from before it.
+        let current = self.seen.cleared == self.orders.clear;
         for i in 0..MOTORS {
-            self.errors[i] |= self.seen.present[i];
+            if current {
+                self.errors[i] |= self.seen.present[i];
+            }
             if self.errors[i] & errors::FAULTS != 0 {
                 self.states[i] = match self.states[i] {
                     MotorState::Enabled => MotorState::QuickStop,
@@ -224,9 +229,11 @@ impl Bus for DynamixelBus {
         self.errors.iter().any(|e| e & errors::FAULTS != 0)
     }
 
-    /// A servo that does not answer, or whose winding is still at its limit.
+    /// A servo that did not answer the last read. (A hardware error is
+    /// cleared by the reboot a clear makes; if its cause remains, the servo
+    /// latches it again and the pack faults again.)
     fn cause_present(&self) -> bool {
-        self.seen.present.iter().any(|p| p & errors::BUS != 0)
+        self.seen.readings.iter().zip(&self.driven).any(|(r, &d)| d && r.is_none())
     }
 
     fn clear(&mut self) -> bool {
