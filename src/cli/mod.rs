@@ -4,6 +4,7 @@
 //! unknown arm, a file that fails `check`); 2 a malformed command line (clap);
 //! 3 `ik` stopped short of its target (the best shape and the reason are printed).
 
+mod bus_sim;
 mod check;
 mod console;
 mod fk;
@@ -58,6 +59,10 @@ pub enum Command {
     /// (UDP or serial) and drive the motors on a bus: `--bus sim` (simulated) or
     /// `--bus dynamixel:PATH@BAUD`. Ctrl-C or SIGTERM stops it, torque off.
     Pack(pack::PackArgs),
+    /// Simulated DYNAMIXEL servos on a pseudo-terminal, as the profile's
+    /// [dynamixel] section names them: a bus for `tendon pack --bus
+    /// dynamixel:...` without the robot. Ctrl-C stops it.
+    BusSim(bus_sim::BusSimArgs),
     /// Plan a cut path or sequence and run its preflight (every waypoint
     /// reachable, every limit met, the arms clear). Exit code 4: it failed.
     Plan(plan::PlanArgs),
@@ -98,6 +103,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Some(Command::Keygen(args)) => keys::keygen(&args),
         Some(Command::Mock(args)) => pack::run(&args, "mock"),
         Some(Command::Pack(args)) => pack::run(&args, "pack"),
+        Some(Command::BusSim(args)) => bus_sim::run(&args),
         Some(Command::Check(args)) => Ok(check::run(&args)),
         Some(Command::Plan(args)) => plan::run(&args),
         Some(Command::Report(args)) => recording::run_report(&args),

@@ -163,7 +163,7 @@ pub fn run(args: &PackArgs, name: &str) -> anyhow::Result<ExitCode> {
         .build()
         .context("cannot start the runtime")?;
     runtime.block_on(async {
-        let wire = open_wire(args, name).await?;
+        let wire = open_wire(args, if name == "mock" { "mock pack" } else { "pack" }).await?;
         if key.is_unauthenticated() {
             say!("no --key: the link is unauthenticated (frames from this machine only)");
         }
@@ -229,19 +229,19 @@ async fn open_wire(args: &PackArgs, name: &str) -> anyhow::Result<PackWire> {
     let wire = if let Some(address) = &args.udp {
         let socket =
             tokio::net::UdpSocket::bind(address).await.with_context(|| format!("cannot listen on udp {address}"))?;
-        say!("{name} pack listening on udp://{}", socket.local_addr()?);
+        say!("{name} listening on udp://{}", socket.local_addr()?);
         PackWire::Udp(socket)
     } else if let Some(path) = &args.serial {
         let stream = tokio_serial::new(path, args.baud)
             .open_native_async()
             .with_context(|| format!("cannot open serial device {path}"))?;
-        say!("{name} pack on serial:{path}@{}", args.baud);
+        say!("{name} on serial:{path}@{}", args.baud);
         PackWire::SerialAt { stream, baud: args.baud }
     } else if args.pty {
         let (pack_end, console_end) =
             tokio_serial::SerialStream::pair().context("cannot open a pseudo-terminal pair")?;
         let device = console_end.name().unwrap_or_else(|| "(unnamed)".into());
-        say!("{name} pack on a pseudo-terminal: start the console with --link serial:{device}@{}", args.baud);
+        say!("{name} on a pseudo-terminal: start the console with --link serial:{device}@{}", args.baud);
         // The console end must stay open for the pair to live.
         std::mem::forget(console_end);
         PackWire::SerialAt { stream: pack_end, baud: args.baud }
