@@ -212,6 +212,9 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
         .await;
     s.live.until("the pack in fault", 2.0, |c| c.pack.as_ref().is_some_and(|t| t.state == PackState::Fault)).await;
     assert!(!s.live.console().armed);
+    // The operator is told which motor, what it drives and why.
+    let said = |c: &tendon::console::state::Console, text: &str| c.log.iter().any(|(_, m)| m.contains(text));
+    s.live.until("the fault named", 2.0, |c| said(c, "the pack reports a fault: motor 7 (left tip 1) BUS;")).await;
     s.bus.with_servo(7, |sv| sv.restore());
     settle().await;
     s.live.char('c');
@@ -241,8 +244,7 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
             c.pack.as_ref().is_some_and(|t| t.motors[4].errors & errors::OVER_CURRENT != 0)
         })
         .await;
-    let log = s.live.console().log.clone();
-    assert!(log.iter().any(|(_, m)| m.contains("fault")), "{log:?}");
+    s.live.until("the overload named", 2.0, |c| said(c, "motor 5 (left middle 2) CURRENT")).await;
     // Cleared only by a reboot, once the cause is gone.
     s.bus.with_servo(5, |sv| sv.restore());
     settle().await;
@@ -261,6 +263,7 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
             c.pack.as_ref().is_some_and(|t| t.motors[8].errors & errors::OVER_TEMPERATURE != 0)
         })
         .await;
+    s.live.until("the overheating named", 2.0, |c| said(c, "motor 9 (left tip 3) TEMP")).await;
     let t = s.live.console().pack.expect("telemetry");
     assert!(t.motors[8].temperature_decidegrees >= 800, "hot: {}", t.motors[8].temperature_decidegrees);
     assert!(t.motors.iter().enumerate().all(|(i, m)| i == 8 || m.errors & errors::OVER_TEMPERATURE == 0));

@@ -447,6 +447,12 @@ impl Cycle {
     /// arming moves nothing; torque goes on only once they are written.
     fn torque_to(&mut self, on: bool, arming: bool) {
         if on && (!self.torque || arming) {
+            // Every winch's goal must be where it is: one that missed this
+            // cycle's read waits for the next (its bus fault, if it lasts,
+            // stops the arming).
+            if self.servos.winches.iter().any(|w| self.seen.readings[w.index].is_none()) {
+                return;
+            }
             let at: [f64; MOTORS] =
                 std::array::from_fn(|i| self.seen.readings[i].map_or(0.0, |r| f64::from(r.position)));
             self.interpolator = Interpolator::at(at);

@@ -33,6 +33,8 @@ pub struct DynamixelBus {
     /// Which motors the bus drives.
     driven: [bool; MOTORS],
     emergency: Option<EmergencyStop>,
+    /// Holding (a setpoint without the motion bit): the rest point is latched.
+    holding: bool,
 }
 
 /// A second handle on the bus's port that writes one packet: a broadcast
@@ -113,6 +115,7 @@ impl DynamixelBus {
             zero: [0; MOTORS],
             driven,
             emergency: None,
+            holding: false,
         }
     }
 
@@ -175,6 +178,7 @@ impl Bus for DynamixelBus {
         }
         self.orders.torque = true;
         self.orders.arming += 1;
+        self.holding = false;
         self.hand_over();
     }
 
@@ -188,13 +192,19 @@ impl Bus for DynamixelBus {
                 self.errors[i] |= errors::SETPOINT_OUT_OF_RANGE;
             }
         }
+        self.holding = false;
         self.orders.target_count += 1;
         self.hand_over();
     }
 
+    /// Latched: a hold on every setpoint would set the goal to where the
+    /// servo is each cycle, and a loaded winch would creep.
     fn hold(&mut self) {
-        self.orders.brake += 1;
-        self.hand_over();
+        if !self.holding {
+            self.holding = true;
+            self.orders.brake += 1;
+            self.hand_over();
+        }
     }
 
     fn quick_stop(&mut self) {
