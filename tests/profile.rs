@@ -476,3 +476,37 @@ fn a_warning_that_could_never_be_quiet_or_is_no_number_is_refused() {
         assert!(error.to_string().contains(&format!("{FILE}:{line}:")), "{error}");
     }
 }
+
+/// The DYNAMIXEL servo map: each mistake a lab engineer could make is refused
+/// with its line, its field and what to do.
+#[test]
+fn the_dynamixel_servo_map_refuses_what_the_servos_cannot_do() {
+    const DXL: &str = include_str!("../profiles/ma2023-dynamixel.toml");
+    let profile = Profile::from_toml(DXL, "ma2023-dynamixel.toml").expect("the shipped DYNAMIXEL profile is valid");
+    let d = profile.dynamixel.as_ref().expect("a [dynamixel] section");
+    assert_eq!(d.servos.len(), 19);
+    assert_eq!((d.return_delay_us, d.bus_watchdog_ms), (0, 100));
+    let line_of = |text: &str, needle: &str| text.lines().position(|l| l.contains(needle)).expect("in the file") + 1;
+    let cases: [(&str, &str, &str, &str); 5] = [
+        ("{ motor = 7, id = 7,", "{ motor = 7, id = 3,", "servos / motor 7 / id", "servo id 3 is used twice"),
+        ("{ motor = 12, id = 12, model = \"XM430-W350\" }", "{ motor = 12, id = 12, model = \"XM999\" }", "motor 12 / model", "use one of XM430-W350"),
+        ("bus_watchdog_ms = 100", "bus_watchdog_ms = 110", "dynamixel / bus_watchdog_ms", "write a multiple of 20"),
+        ("{ motor = 19, id = 19, model = \"XM430-W350\" },", "", "dynamixel / servos", "motor 19 has no servo"),
+        ("{ id = 3, drum_radius_mm = 10.0, counts_per_rev = 4096", "{ id = 3, drum_radius_mm = 10.0, counts_per_rev = 16384", "motor 3 / model", "set counts_per_rev = 4096"),
+    ];
+    for (from, to, field, says) in cases {
+        assert!(DXL.contains(from), "{from}");
+        let text = DXL.replacen(from, to, 1);
+        let error = Profile::from_toml(&text, "dxl.toml").expect_err("refused");
+        let message = error.to_string();
+        let line = line_of(&text, if to.is_empty() { "servos = [" } else { to });
+        let wanted = format!("dxl.toml:{line}:");
+        let hit = message.lines().find(|l| l.contains(field) && l.contains(says));
+        assert!(hit.is_some(), "{field} / {says} not in:\n{message}");
+        // The line is the edited one, except for a servo missing from the list
+        // (named at the list) and a motor's counts (named at its servo's model).
+        if !to.is_empty() && !to.contains("counts_per_rev") {
+            assert!(hit.is_some_and(|l| l.starts_with(&wanted)), "{wanted} in {message}");
+        }
+    }
+}

@@ -47,12 +47,17 @@ pub fn run(args: &CheckArgs) -> ExitCode {
         }
         match Profile::load(path) {
             Ok(profile) => println!(
-                "{}: ok: profile \"{}\", {} arms, {} position motors{}",
+                "{}: ok: profile \"{}\", {} arms, {} position motors{}{}",
                 path.display(),
                 profile.name,
                 profile.arms.len(),
                 profile.motors.len(),
-                if profile.spindle.is_some() { " and a spindle" } else { "" }
+                if profile.spindle.is_some() { " and a spindle" } else { "" },
+                profile.dynamixel.as_ref().map_or(String::new(), |d| format!(
+                    "; on a DYNAMIXEL bus: {} servos{}",
+                    d.servos.len() + usize::from(d.spindle.is_some()),
+                    if d.spindle.is_some() { ", the spindle's included" } else { ", the spindle not on the bus" }
+                ))
             ),
             Err(error) => {
                 refused += 1;
