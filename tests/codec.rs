@@ -78,6 +78,7 @@ fn message() -> impl Strategy<Value = Message> {
             Reply::NotInThisState,
             Reply::FaultCausePresent,
             Reply::ArgumentOutOfRange,
+            Reply::NotZeroed,
         ]),
     )
         .prop_map(|(sequence, command, reply)| Message::Ack { sequence, command, reply });
@@ -248,7 +249,7 @@ fn every_refusal_has_its_own_reason() {
     assert_eq!(decode(&resign(telemetry, &signer, |r| r[20 + 24 + 12] = 5)), Err(FrameError::BadValue));
     let ack =
         Frame { session: 9, sequence: 2, message: Message::Ack { sequence: 1, command: 1, reply: Reply::Accepted } };
-    assert_eq!(decode(&resign(bytes(&ack, &signer), &signer, |r| r[20 + 9] = 5)), Err(FrameError::BadValue));
+    assert_eq!(decode(&resign(bytes(&ack, &signer), &signer, |r| r[20 + 9] = 6)), Err(FrameError::BadValue));
 }
 
 #[test]

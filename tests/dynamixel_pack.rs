@@ -65,6 +65,13 @@ async fn until_ready(s: &Scene) {
     }
 }
 
+/// Set zero from the console (shift-z, twice): the servos count from here.
+async fn zero(s: &mut Scene) {
+    s.live.char('Z');
+    s.live.char('Z');
+    s.live.until("zero set", 2.0, |c| c.log.iter().any(|(_, m)| m.starts_with("zero set"))).await;
+}
+
 fn servo_positions(bus: &SimBus) -> Vec<f64> {
     (1..=19).map(|id| bus.with_servo(id, |s| s.position()).expect("on the bus")).collect()
 }
@@ -94,6 +101,15 @@ fn speed_limits(profile: &Profile) -> [f64; MOTORS] {
 async fn the_sample_removal_runs_on_dynamixel_servos_within_travel_and_speed() {
     let mut s = scene(bus()).await;
     until_ready(&s).await;
+    // The first arm after the pack starts is refused until set zero.
+    s.live.char('A');
+    s.live
+        .until("arming refused", 2.0, |c| {
+            c.log.iter().any(|(_, m)| m.contains("set zero (press shift-z twice), then arm"))
+        })
+        .await;
+    assert!(!s.live.console().armed);
+    zero(&mut s).await;
     let before = servo_positions(&s.bus);
     s.live.char('A');
     s.live.until("armed", 5.0, |c| c.armed).await;
@@ -194,6 +210,7 @@ async fn a_missing_servo_refuses_arming_and_is_named_until_it_answers() {
     s.live.char('c');
     s.live.until("fault cleared", 5.0, |c| c.pack.as_ref().is_some_and(|t| t.state == PackState::Idle)).await;
     until_ready(&s).await;
+    zero(&mut s).await;
     s.live.char('A');
     s.live.until("armed", 5.0, |c| c.armed).await;
 }
@@ -202,6 +219,7 @@ async fn a_missing_servo_refuses_arming_and_is_named_until_it_answers() {
 async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
     let mut s = scene(bus()).await;
     until_ready(&s).await;
+    zero(&mut s).await;
     s.live.char('A');
     s.live.until("armed", 5.0, |c| c.armed).await;
 
@@ -214,7 +232,11 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
     assert!(!s.live.console().armed);
     // The operator is told which motor, what it drives and why.
     let said = |c: &tendon::console::state::Console, text: &str| c.log.iter().any(|(_, m)| m.contains(text));
-    s.live.until("the fault named", 2.0, |c| said(c, "the pack reports a fault: motor 7 (left tip 1) BUS;")).await;
+    s.live
+        .until("the fault named", 2.0, |c| {
+            said(c, "the pack reports a fault: motor 7 (left tip 1) BUS (its drive does not answer")
+        })
+        .await;
     s.bus.with_servo(7, |sv| sv.restore());
     settle().await;
     s.live.char('c');

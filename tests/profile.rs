@@ -489,10 +489,20 @@ fn the_dynamixel_servo_map_refuses_what_the_servos_cannot_do() {
     let line_of = |text: &str, needle: &str| text.lines().position(|l| l.contains(needle)).expect("in the file") + 1;
     let cases: [(&str, &str, &str, &str); 5] = [
         ("{ motor = 7, id = 7,", "{ motor = 7, id = 3,", "servos / motor 7 / id", "servo id 3 is used twice"),
-        ("{ motor = 12, id = 12, model = \"XM430-W350\" }", "{ motor = 12, id = 12, model = \"XM999\" }", "motor 12 / model", "use one of XM430-W350"),
+        (
+            "{ motor = 12, id = 12, model = \"XM430-W350\" }",
+            "{ motor = 12, id = 12, model = \"XM999\" }",
+            "motor 12 / model",
+            "use one of XM430-W350",
+        ),
         ("bus_watchdog_ms = 100", "bus_watchdog_ms = 110", "dynamixel / bus_watchdog_ms", "write a multiple of 20"),
         ("{ motor = 19, id = 19, model = \"XM430-W350\" },", "", "dynamixel / servos", "motor 19 has no servo"),
-        ("{ id = 3, drum_radius_mm = 10.0, counts_per_rev = 4096", "{ id = 3, drum_radius_mm = 10.0, counts_per_rev = 16384", "motor 3 / model", "set counts_per_rev = 4096"),
+        (
+            "{ id = 3, drum_radius_mm = 10.0, counts_per_rev = 4096",
+            "{ id = 3, drum_radius_mm = 10.0, counts_per_rev = 16384",
+            "motor 3 / counts_per_rev",
+            "set counts_per_rev = 4096",
+        ),
     ];
     for (from, to, field, says) in cases {
         assert!(DXL.contains(from), "{from}");
@@ -504,8 +514,11 @@ fn the_dynamixel_servo_map_refuses_what_the_servos_cannot_do() {
         let hit = message.lines().find(|l| l.contains(field) && l.contains(says));
         assert!(hit.is_some(), "{field} / {says} not in:\n{message}");
         // The line is the edited one, except for a servo missing from the list
-        // (named at the list) and a motor's counts (named at its servo's model).
-        if !to.is_empty() && !to.contains("counts_per_rev") {
+        // (named at the list).
+        if to.contains("counts_per_rev") {
+            assert_eq!(message.lines().count(), 1, "one mistake, said once: {message}");
+        }
+        if !to.is_empty() {
             assert!(hit.is_some_and(|l| l.starts_with(&wanted)), "{wanted} in {message}");
         }
     }

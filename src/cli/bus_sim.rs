@@ -29,7 +29,7 @@ pub fn run(args: &BusSimArgs) -> anyhow::Result<ExitCode> {
     let count = servos.len();
     let bus = crate::dynamixel::simbus::spawn(servos, args.baud).context("cannot open a pseudo-terminal")?;
     println!(
-        "{count} simulated DYNAMIXEL servos at {} baud, as factory-set; start the pack with --bus dynamixel:{}@{}",
+        "{count} simulated DYNAMIXEL servos at {} baud, with the profile's ids and factory settings otherwise (the pack sets the rest); start the pack with --bus dynamixel:{}@{}",
         args.baud,
         bus.path().display(),
         args.baud

@@ -162,6 +162,14 @@ pub fn run(args: &PackArgs, name: &str) -> anyhow::Result<ExitCode> {
         .enable_all()
         .build()
         .context("cannot start the runtime")?;
+    // The servos' bus first: a pack that cannot drive them must not listen.
+    let limits = Limits::from_profile(&profile);
+    let dynamixel = match &bus {
+        BusChoice::Sim => None,
+        BusChoice::Dynamixel { path, baud } => {
+            Some(DynamixelBus::open(&profile, &limits, path, *baud).map_err(|e| anyhow!(e))?)
+        }
+    };
     runtime.block_on(async {
         let wire = open_wire(args, if name == "mock" { "mock pack" } else { "pack" }).await?;
         if key.is_unauthenticated() {
@@ -187,8 +195,7 @@ pub fn run(args: &PackArgs, name: &str) -> anyhow::Result<ExitCode> {
                 serve_until_stopped(running).await
             }
             BusChoice::Dynamixel { path, baud } => {
-                let limits = Limits::from_profile(&profile);
-                let dynamixel = DynamixelBus::open(&profile, &limits, &path, baud).map_err(|e| anyhow!(e))?;
+                let Some(dynamixel) = dynamixel else { bail!("the DYNAMIXEL bus is not open") };
                 if let Some(stop) = dynamixel.emergency_stop() {
                     // A panic anywhere takes the torque off first.
                     let previous = std::panic::take_hook();

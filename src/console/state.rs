@@ -1698,6 +1698,10 @@ impl Console {
             Reply::NotInThisState => "not in its present state (disarm first, or clear the fault)",
             Reply::FaultCausePresent => "the fault's cause is still there; see the motor table",
             Reply::ArgumentOutOfRange => "the value is out of its range",
+            Reply::NotZeroed => {
+                "its motors have had no zero since it started (they lose their turns over a restart); \
+                 straighten the arms, set zero (press shift-z twice), then arm"
+            }
         };
         if command == Some(Command::Enable) {
             self.disarm();
@@ -1874,9 +1878,32 @@ fn faulted_motors(profile: &crate::profile::Profile, t: &Telemetry) -> String {
             format!("motor {id} ({}) {}", super::view::motor_label(profile, id), super::view::error_names(m.errors))
         })
         .collect();
+    let first = t.motors.iter().map(|m| m.errors).find(|e| e & crate::link::protocol::errors::FAULTS != 0);
     match faulted.len() {
         0 => "see the motor table".into(),
-        1..=3 => faulted.join(", "),
+        1 => format!("{}{}", faulted[0], first.map_or(String::new(), fault_hint)),
+        2..=3 => faulted.join(", "),
         n => format!("{} and {} more (see the motor table)", faulted[..2].join(", "), n - 2),
     }
+}
+
+/// What an engineer checks for a motor's first fault bit, after a comma.
+fn fault_hint(bits: u16) -> String {
+    use crate::link::protocol::errors;
+    let hint = if bits & errors::BUS != 0 {
+        "(its drive does not answer on the pack's bus: check its power, cable, id and baud rate; the pack's own terminal says which)"
+    } else if bits & errors::SUPPLY != 0 {
+        "(its drive's supply: check the voltage and the power wiring)"
+    } else if bits & errors::OVER_TEMPERATURE != 0 {
+        "(let it cool below the limit)"
+    } else if bits & errors::OVER_CURRENT != 0 {
+        "(check the cable and drum are free, not jammed)"
+    } else if bits & errors::ENCODER != 0 {
+        "(check the motor's encoder and its cable)"
+    } else if bits & errors::FOLLOWING != 0 {
+        "(it fell behind its goal: check the cable is free)"
+    } else {
+        return String::new();
+    };
+    format!(" {hint}")
 }

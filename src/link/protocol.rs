@@ -135,6 +135,9 @@ pub enum Reply {
     NotInThisState = 2,
     FaultCausePresent = 3,
     ArgumentOutOfRange = 4,
+    /// Enable refused: the pack's positions have no zero since it started
+    /// (its drives lose their turns over a restart): set zero first.
+    NotZeroed = 5,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -465,6 +468,7 @@ fn reply(code: u8) -> Option<Reply> {
         2 => Reply::NotInThisState,
         3 => Reply::FaultCausePresent,
         4 => Reply::ArgumentOutOfRange,
+        5 => Reply::NotZeroed,
         _ => return None,
     })
 }

@@ -17,6 +17,12 @@ pub trait Bus: Send {
     /// all found, or not as the profile names them); `None` when it may arm.
     fn not_ready(&self) -> Option<String>;
 
+    /// Whether the motors' positions need a set zero before the first enable
+    /// (servos that lose their turns over a restart).
+    fn needs_zero(&self) -> bool {
+        false
+    }
+
     /// Torque on, every motor holding where it is: arming moves nothing.
     fn enable(&mut self);
 

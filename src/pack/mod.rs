@@ -215,6 +215,9 @@ impl<B: Bus> Pack<B> {
                         tracing::warn!("pack: arming refused: {why}");
                         return Reply::NotInThisState;
                     }
+                    if self.bus.needs_zero() {
+                        return Reply::NotZeroed;
+                    }
                     self.bus.enable();
                     self.state = PackState::Armed;
                     // Arming starts the watchdog's clock.

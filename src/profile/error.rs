@@ -185,7 +185,7 @@ impl fmt::Display for Problem {
             ),
             CountsNotTheServos { counts, servo, model } => write!(
                 f,
-                "the motor's counts_per_rev is {counts}, but a {model} counts {servo} per revolution; set counts_per_rev = {servo} under [[motors]]"
+                "is {counts}, but its servo, a {model}, counts {servo} per revolution; set counts_per_rev = {servo} in this motor's entry of motors"
             ),
             ServoUnitsTooCoarse { model, speed_units, accel_units } => write!(
                 f,

@@ -107,7 +107,7 @@ pub(super) fn validate(raw: RawProfile, text: &str, source: &str) -> Result<Prof
     let spindle = raw.spindle.as_ref().map(|s| spindle(&mut c, s, &arms, &known, &motors, &usage));
     let drives = drives(&mut c, raw.drives.get_ref());
     let warnings = warnings(&mut c, raw.warnings.get_ref(), &drives);
-    let dynamixel = raw.dynamixel.as_ref().map(|d| dynamixel(&mut c, d, &motors, spindle.as_ref()));
+    let dynamixel = raw.dynamixel.as_ref().map(|d| dynamixel(&mut c, d, &motors, &raw.motors, spindle.as_ref()));
 
     // An arm that could not be read has claimed none of its motors: saying they
     // drive nothing would only bury the real problem.
@@ -549,7 +549,13 @@ fn below(
 /// The servo map: every position motor on exactly one servo of a known model
 /// whose encoder the motor map describes, ids unique, and each motor's speed
 /// and acceleration limits within what the servo can be told and can do.
-fn dynamixel(c: &mut Checker, raw: &Spanned<RawDynamixel>, motors: &[Motor], spindle: Option<&Spindle>) -> Dynamixel {
+fn dynamixel(
+    c: &mut Checker,
+    raw: &Spanned<RawDynamixel>,
+    motors: &[Motor],
+    raw_motors: &Spanned<Vec<Spanned<RawMotor>>>,
+    spindle: Option<&Spindle>,
+) -> Dynamixel {
     use crate::dynamixel::models;
     let d = raw.get_ref();
     let model = |c: &mut Checker, name: &Spanned<String>, field: &str| match models::by_name(name.get_ref()) {
@@ -590,7 +596,13 @@ fn dynamixel(c: &mut Checker, raw: &Spanned<RawDynamixel>, motors: &[Motor], spi
                 servo: model.counts_per_rev,
                 model: model.name,
             };
-            c.refuse(s.model.span(), &field("model"), problem);
+            // Named where it is written: the motor's own counts_per_rev.
+            let raw_motor = raw_motors.get_ref().iter().find(|m| *m.get_ref().id.get_ref() == i64::from(motor.id));
+            let span = raw_motor.map_or(s.model.span(), |m| m.get_ref().counts_per_rev.span());
+            c.refuse(span, &format!("motor {} / counts_per_rev", motor.id), problem);
+            // Its speed in the servo's terms would be wrong too: not said twice.
+            servos.push(Servo { motor: motor.id, id, model });
+            continue;
         }
         let per_mm = motor.counts_per_mm().abs();
         // The servo's own profile holds each cable to its limits, rounded

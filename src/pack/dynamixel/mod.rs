@@ -35,6 +35,8 @@ pub struct DynamixelBus {
     emergency: Option<EmergencyStop>,
     /// Holding (a setpoint without the motion bit): the rest point is latched.
     holding: bool,
+    /// Set zero has been done since the pack started.
+    zeroed: bool,
 }
 
 /// A second handle on the bus's port that writes one packet: a broadcast
@@ -74,6 +76,20 @@ impl DynamixelBus {
     /// the profile names before the pack may arm.
     pub fn open(profile: &Profile, limits: &Limits, path: &str, baud: u32) -> Result<Self, String> {
         let servos = Servos::from_profile(profile, limits)?;
+        // A cycle must fit well inside the servos' own watchdog, or they stop
+        // by themselves between two cycles.
+        let budget = crate::dynamixel::budget::Bus { baud, return_delay_us: f64::from(servos.return_delay) * 2.0 };
+        let cycle = budget.cycle(servos.ids().len(), 4, usize::from(servos::READ_LENGTH));
+        let watchdog = f64::from(servos.bus_watchdog) * 0.020;
+        if cycle > watchdog / 2.0 {
+            return Err(format!(
+                "at {baud} baud one bus cycle of {} servos takes {:.1} ms, more than half their bus watchdog of {:.0} ms: \
+                 set every servo to a faster baud rate (1000000 or more) with DYNAMIXEL Wizard, or raise bus_watchdog_ms",
+                servos.ids().len(),
+                cycle * 1e3,
+                watchdog * 1e3
+            ));
+        }
         let port = dynamixel2::serial2::SerialPort::open(path, baud).map_err(|e| {
             format!(
                 "cannot open the DYNAMIXEL bus {path} at {baud} baud: {e}; check the adapter is plugged in and the path"
@@ -97,7 +113,9 @@ impl DynamixelBus {
     }
 
     fn start(port: cycle::Port, reader: dynamixel2::serial2::SerialPort, servos: Servos) -> Self {
-        let shared = Arc::new(Mutex::new(Shared { orders: Orders::default(), seen: Seen::default() }));
+        // Not ready until the bus thread has checked every servo.
+        let unchecked = Seen { not_ready: Some("the servos have not been checked yet".into()), ..Seen::default() };
+        let shared = Arc::new(Mutex::new(Shared { orders: Orders::default(), seen: unchecked }));
         let cycle = Cycle::new(port, reader, servos.clone(), shared.clone());
         let thread = std::thread::Builder::new().name("dynamixel bus".into()).spawn(move || cycle.run()).ok();
         let mut driven = [false; MOTORS];
@@ -116,6 +134,7 @@ impl DynamixelBus {
             driven,
             emergency: None,
             holding: false,
+            zeroed: false,
         }
     }
 
@@ -256,12 +275,21 @@ impl Bus for DynamixelBus {
         true
     }
 
+    /// Only with every winch answering: a zero some motors missed is no zero.
     fn set_zero(&mut self) {
+        if self.servos.winches.iter().any(|w| self.seen.readings[w.index].is_none()) {
+            return;
+        }
         for i in 0..MOTORS {
             if let Some(r) = self.seen.readings[i] {
                 self.zero[i] = r.position;
             }
         }
+        self.zeroed = true;
+    }
+
+    fn needs_zero(&self) -> bool {
+        !self.zeroed
     }
 
     fn at_rest(&self) -> bool {
