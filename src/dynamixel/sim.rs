@@ -17,6 +17,8 @@
 //! give an XM430-W350 at 12 V its stall current (2.3 A, the spec table) and a
 //! plausible current for moving and accelerating.
 
+use std::time::Instant;
+
 use super::packet::Packet;
 use super::servo::{self, Answer, WATCHDOG_ERROR};
 use super::table::{
@@ -114,6 +116,9 @@ pub struct SimServo {
     since_instruction_s: f64,
     tick_ms: f64,
     faults: Faults,
+    /// When an instruction first changed Goal Position(116) since the last
+    /// `take_goal_changed`: for benches timing a goal's arrival.
+    goal_changed: Option<Instant>,
 }
 
 impl SimServo {
@@ -141,6 +146,7 @@ impl SimServo {
             since_instruction_s: 0.0,
             tick_ms: 0.0,
             faults: Faults::default(),
+            goal_changed: None,
         };
         servo.publish();
         servo.table.set(GOAL_POSITION, servo.present_position() as u32);
@@ -235,6 +241,12 @@ impl SimServo {
         self.faults = Faults::default();
     }
 
+    /// When an instruction first changed Goal Position since the last call;
+    /// the next change after this call is stamped anew.
+    pub fn take_goal_changed(&mut self) -> Option<Instant> {
+        self.goal_changed.take()
+    }
+
     /// Whether the status packet about to go out is to be corrupted (and one
     /// fewer to come).
     pub fn take_corruption(&mut self) -> bool {
@@ -272,6 +284,9 @@ impl SimServo {
             self.torque_on();
         } else if goal != self.table.get(GOAL_POSITION) {
             self.new_goal();
+        }
+        if goal != self.table.get(GOAL_POSITION) && self.goal_changed.is_none() {
+            self.goal_changed = Some(Instant::now());
         }
         self.publish();
         answer
@@ -629,6 +644,20 @@ mod tests {
         assert_eq!(t.get(PRESENT_INPUT_VOLTAGE), 120);
         assert_eq!(t.get(PRESENT_TEMPERATURE), 25);
         assert_eq!(t.get(TORQUE_ENABLE), 0);
+    }
+
+    #[test]
+    fn the_first_goal_change_since_the_last_take_is_stamped() {
+        let mut s = winch(100, 50);
+        s.take_goal_changed();
+        write(&mut s, GOAL_POSITION.address, &0i32.to_le_bytes());
+        assert_eq!(s.take_goal_changed(), None, "the same goal is no change");
+        let before = Instant::now();
+        write(&mut s, GOAL_POSITION.address, &100i32.to_le_bytes());
+        write(&mut s, GOAL_POSITION.address, &200i32.to_le_bytes());
+        let first = s.take_goal_changed().expect("stamped");
+        assert!(first >= before && first <= Instant::now());
+        assert_eq!(s.take_goal_changed(), None);
     }
 
     /// A trapezoid: D counts at v counts/s and a counts/s^2 take D/v + v/a.
