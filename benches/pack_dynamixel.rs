@@ -141,6 +141,9 @@ async fn arm(link: &mut Link) -> Box<protocol::Telemetry> {
             "the pack never accepted Enable: {last_reply:?}, telemetry {}",
             latest.is_some()
         );
+        // The first enable after the pack starts needs a zero (its servos
+        // lose their turns over a restart); once checked, set zero is taken.
+        link.send(Message::command(protocol::Command::SetZero, 0)).await.expect("sent");
         link.send(Message::command(protocol::Command::Enable, 0)).await.expect("sent");
         let asked = Instant::now();
         while asked.elapsed() < Duration::from_millis(200) {
@@ -282,6 +285,10 @@ async fn key_to_goal(baud: u32) {
     let start_at = Instant::now();
     while !handle.latest().console.armed {
         assert!(start_at.elapsed() < Duration::from_secs(20), "the console never armed the pack");
+        // Set zero (shift-z twice), as the pack asks before its first arm.
+        press(KeyCode::Char('Z'), KeyModifiers::SHIFT);
+        press(KeyCode::Char('Z'), KeyModifiers::SHIFT);
+        tokio::time::sleep(Duration::from_millis(100)).await;
         press(KeyCode::Char('A'), KeyModifiers::SHIFT);
         tokio::time::sleep(Duration::from_millis(300)).await;
     }
