@@ -150,7 +150,10 @@ async fn arm(link: &mut Link) -> Box<protocol::Telemetry> {
             match link.recv(Duration::from_millis(20)).await {
                 Ok(Some(frame)) => match frame.message {
                     Message::Telemetry(t) => latest = Some(t),
-                    Message::Ack { reply, .. } => last_reply = Some(reply),
+                    // The enable's answer, not the set zero's.
+                    Message::Ack { reply, command, .. } if command == protocol::Command::Enable as u8 => {
+                        last_reply = Some(reply)
+                    }
                     _ => {}
                 },
                 Ok(None) => {}

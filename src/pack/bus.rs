@@ -53,8 +53,9 @@ pub trait Bus: Send {
     /// Clear every latched fault (a servo is rebooted); whether all cleared.
     fn clear(&mut self) -> bool;
 
-    /// Where each motor is becomes its zero.
-    fn set_zero(&mut self);
+    /// Where each motor is becomes its zero; false if it cannot be taken now
+    /// (a motor whose position is not known).
+    fn set_zero(&mut self) -> bool;
 
     /// Whether every motor is at rest.
     fn at_rest(&self) -> bool;

@@ -251,7 +251,9 @@ impl<B: Bus> Pack<B> {
                 if self.state != PackState::Idle {
                     return Reply::NotInThisState;
                 }
-                self.bus.set_zero();
+                if !self.bus.set_zero() {
+                    return Reply::NotInThisState;
+                }
                 Reply::Accepted
             }
             Command::SetWatchdog => {

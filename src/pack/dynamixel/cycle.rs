@@ -405,6 +405,15 @@ impl Cycle {
         let port = &mut self.reader;
         let mut decoder = crate::dynamixel::packet::Decoder::default();
         let mut bytes = [0u8; 1024];
+        // The statuses take their wire time to come: sleeping through most of
+        // it, rather than waking for every status, keeps the pack's CPU down
+        // at 4 Mbps (a wake-up a status would be 9,000 a second).
+        let sent = Instant::now();
+        let all = Duration::from_secs_f64(each * ids.len() as f64);
+        let wait = (sent + all.mul_f64(0.9)).saturating_duration_since(Instant::now());
+        if wait > Duration::from_micros(200) {
+            std::thread::sleep(wait);
+        }
         while answers.len() < ids.len() {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() || port.set_read_timeout(left).is_err() {

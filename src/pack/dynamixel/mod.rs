@@ -276,9 +276,9 @@ impl Bus for DynamixelBus {
     }
 
     /// Only with every winch answering: a zero some motors missed is no zero.
-    fn set_zero(&mut self) {
+    fn set_zero(&mut self) -> bool {
         if self.servos.winches.iter().any(|w| self.seen.readings[w.index].is_none()) {
-            return;
+            return false;
         }
         for i in 0..MOTORS {
             if let Some(r) = self.seen.readings[i] {
@@ -286,6 +286,7 @@ impl Bus for DynamixelBus {
             }
         }
         self.zeroed = true;
+        true
     }
 
     fn needs_zero(&self) -> bool {

@@ -236,8 +236,9 @@ impl Bus for SimBus {
         all
     }
 
-    fn set_zero(&mut self) {
+    fn set_zero(&mut self) -> bool {
         self.axes.iter_mut().for_each(Axis::set_zero);
+        true
     }
 
     fn at_rest(&self) -> bool {
