@@ -35,14 +35,21 @@ fn bus() -> SimBus {
     simbus::spawn(servos, BAUD).expect("a pty")
 }
 
+/// One scene at a time: four simulated buses, packs and consoles at once on
+/// a 2-core machine delay a servo's status past what the pack allows.
+static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 struct Scene {
     bus: SimBus,
     live: Live,
     running: Running<DynamixelBus>,
     limits: Limits,
+    /// Dropped last: the next scene waits for this one's threads to end.
+    _turn: tokio::sync::MutexGuard<'static, ()>,
 }
 
 async fn scene(bus: SimBus) -> Scene {
+    let turn = ONE_AT_A_TIME.lock().await;
     let profile = profile();
     let limits = Limits::from_profile(&profile);
     let path = bus.path().to_string_lossy().to_string();
@@ -50,7 +57,7 @@ async fn scene(bus: SimBus) -> Scene {
     let (link, running) = in_process(Pack::with_bus(dynamixel, &limits), Impairments::default());
     let mut live = Live::start_with(profile, PROFILE, link, 100.0, None);
     live.until("first telemetry", 5.0, |c| c.pack.is_some()).await;
-    Scene { bus, live, running, limits }
+    Scene { _turn: turn, bus, live, running, limits }
 }
 
 fn ready(s: &Scene) -> bool {

@@ -405,18 +405,13 @@ impl Cycle {
         let port = &mut self.reader;
         let mut decoder = crate::dynamixel::packet::Decoder::default();
         let mut bytes = [0u8; 1024];
-        // The statuses take their wire time to come: sleeping through most of
-        // it, rather than waking for every status, keeps the pack's CPU down
-        // at 4 Mbps (a wake-up a status would be 9,000 a second).
-        let sent = Instant::now();
-        let all = Duration::from_secs_f64(each * ids.len() as f64);
-        let wait = (sent + all.mul_f64(0.9)).saturating_duration_since(Instant::now());
-        if wait > Duration::from_micros(200) {
-            std::thread::sleep(wait);
-        }
-        while answers.len() < ids.len() {
+        let mut last = false;
+        while answers.len() < ids.len() && !last {
+            // Past the deadline, one last look at what has already come: a
+            // pack the machine held up must not fault servos that answered.
             let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() || port.set_read_timeout(left).is_err() {
+            last = left.is_zero();
+            if port.set_read_timeout(left.max(Duration::from_micros(1))).is_err() {
                 break;
             }
             let n = match port.read(&mut bytes) {
