@@ -301,6 +301,7 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
 /// `tendon pack` as its own process: SIGTERM takes the torque off before it exits.
 #[test]
 fn sigterm_takes_the_torque_off() {
+    let _turn = ONE_AT_A_TIME.blocking_lock();
     let bus = bus();
     let key = std::env::temp_dir().join(format!("tendon-dxl-{}.key", std::process::id()));
     let _ = std::fs::remove_file(&key);

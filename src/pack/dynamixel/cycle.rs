@@ -79,8 +79,10 @@ const REBOOT_WAIT: Duration = Duration::from_millis(600);
 /// thread takes the torque off (the servos' own bus watchdog covers the
 /// thread itself).
 const PACK_SILENT: Duration = Duration::from_millis(100);
-/// How long past its wire time a sync read's statuses may take to come.
-const READ_SLACK: Duration = Duration::from_millis(20);
+/// How long past its wire time a sync read's statuses may take to come: a
+/// cycle with a silent servo lasts this much longer (within the servos' own
+/// 100 ms watchdog), and a loaded machine's scheduling is not a fault.
+const READ_SLACK: Duration = Duration::from_millis(50);
 /// How often servos that did not answer their check are tried again.
 const RETRY_CHECK: Duration = Duration::from_secs(1);
 
