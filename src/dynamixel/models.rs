@@ -22,14 +22,17 @@ pub struct Model {
     pub no_load_rpm: f64,
 }
 
-const X_SERIES_VELOCITY: f64 = 0.229;
-const X_SERIES_ACCEL: f64 = 214.577;
+/// The X-series' units, shared by every model here (and the simulated servo).
+pub const X_SERIES_COUNTS_PER_REV: u32 = 4096;
+/// rpm per velocity unit, rev/min^2 per acceleration unit.
+pub const X_SERIES_VELOCITY: f64 = 0.229;
+pub const X_SERIES_ACCEL: f64 = 214.577;
 
 pub const MODELS: [Model; 4] = [
     Model {
         number: 1020,
         name: "XM430-W350",
-        counts_per_rev: 4096,
+        counts_per_rev: X_SERIES_COUNTS_PER_REV,
         rpm_per_velocity_unit: X_SERIES_VELOCITY,
         rev_per_min2_per_accel_unit: X_SERIES_ACCEL,
         ma_per_current_unit: Some(2.69),
@@ -38,7 +41,7 @@ pub const MODELS: [Model; 4] = [
     Model {
         number: 1030,
         name: "XM430-W210",
-        counts_per_rev: 4096,
+        counts_per_rev: X_SERIES_COUNTS_PER_REV,
         rpm_per_velocity_unit: X_SERIES_VELOCITY,
         rev_per_min2_per_accel_unit: X_SERIES_ACCEL,
         ma_per_current_unit: Some(2.69),
@@ -47,7 +50,7 @@ pub const MODELS: [Model; 4] = [
     Model {
         number: 1060,
         name: "XL430-W250",
-        counts_per_rev: 4096,
+        counts_per_rev: X_SERIES_COUNTS_PER_REV,
         rpm_per_velocity_unit: X_SERIES_VELOCITY,
         rev_per_min2_per_accel_unit: X_SERIES_ACCEL,
         ma_per_current_unit: None,
@@ -56,7 +59,7 @@ pub const MODELS: [Model; 4] = [
     Model {
         number: 1120,
         name: "XM540-W270",
-        counts_per_rev: 4096,
+        counts_per_rev: X_SERIES_COUNTS_PER_REV,
         rpm_per_velocity_unit: X_SERIES_VELOCITY,
         rev_per_min2_per_accel_unit: X_SERIES_ACCEL,
         ma_per_current_unit: Some(2.69),

@@ -30,12 +30,11 @@ use super::table::{
     hardware_error,
 };
 
-/// Encoder counts per output revolution (0.088 deg a count).
-pub const COUNTS_PER_REV: f64 = 4096.0;
-/// Velocity unit (Profile Velocity, Goal and Present Velocity, Velocity Limit), rpm.
-pub const RPM_PER_UNIT: f64 = 0.229;
-/// Profile Acceleration unit, rev/min^2.
-pub const REV_PER_MIN2_PER_UNIT: f64 = 214.577;
+/// Encoder counts per output revolution (0.088 deg a count), the velocity
+/// unit (rpm) and the acceleration unit (rev/min^2): the X-series' (`models`).
+pub const COUNTS_PER_REV: f64 = super::models::X_SERIES_COUNTS_PER_REV as f64;
+pub const RPM_PER_UNIT: f64 = super::models::X_SERIES_VELOCITY;
+pub const REV_PER_MIN2_PER_UNIT: f64 = super::models::X_SERIES_ACCEL;
 /// Current unit (Present Current, Current Limit) of the XM430, mA.
 pub const MA_PER_UNIT: f64 = 2.69;
 /// The firmware the simulated servos report: fast sync read needs v45 or

@@ -146,10 +146,6 @@ pub enum Refusal {
     Access = 0x07,
 }
 
-/// The models the project knows, by model number.
-pub const MODELS: [(u16, &str); 4] =
-    [(1020, "XM430-W350"), (1030, "XM430-W210"), (1060, "XL430-W250"), (1120, "XM540-W270")];
-
 /// The bytes of one servo's control table.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Table {

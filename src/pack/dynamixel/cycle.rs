@@ -49,12 +49,6 @@ pub struct Seen {
     pub not_ready: Option<String>,
     /// The `clear` order last carried out.
     pub cleared: u64,
-    /// Whole cycles run, and the last and longest, s.
-    pub cycles: u64,
-    pub cycle: f64,
-    pub longest: f64,
-    /// Statuses that never came or came corrupt.
-    pub bus_errors: u64,
     /// Turns recovered after a reboot, per motor (servo counts added).
     pub recovered: [i32; MOTORS],
 }
@@ -140,16 +134,11 @@ impl Cycle {
     /// Cycle until told to quit; the torque goes off on the way out.
     pub fn run(mut self) {
         loop {
-            let began = Instant::now();
             let Ok(orders) = self.shared.lock().map(|s| s.orders.clone()) else { break };
             if orders.quit {
                 break;
             }
             self.once(orders);
-            let took = began.elapsed().as_secs_f64();
-            self.seen.cycles += 1;
-            self.seen.cycle = took;
-            self.seen.longest = self.seen.longest.max(took);
             if let Ok(mut s) = self.shared.lock() {
                 s.seen = self.seen.clone();
             }
@@ -342,7 +331,6 @@ impl Cycle {
                     }
                 }
                 _ => {
-                    self.seen.bus_errors += 1;
                     if let Some(i) = index {
                         present[i] |= errors::BUS;
                     }

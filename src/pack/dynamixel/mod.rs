@@ -138,11 +138,6 @@ impl DynamixelBus {
         }
     }
 
-    /// The bus's figures: cycles run, the last and longest cycle (s), statuses lost.
-    pub fn figures(&self) -> (u64, f64, f64, u64) {
-        (self.seen.cycles, self.seen.cycle, self.seen.longest, self.seen.bus_errors)
-    }
-
     pub fn servos(&self) -> &Servos {
         &self.servos
     }
