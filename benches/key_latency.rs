@@ -72,7 +72,7 @@ fn main() {
         tokio::spawn(pack(socket, Pack::new(PackConfig::from_profile(&profile)), arrivals_tx));
         let settings = Settings { period: Duration::from_millis(1), timeout: Duration::from_millis(250), keymap };
         let handle =
-            start(Console::new(profile), settings, None, move || async move {
+            start(Console::new(profile), settings, None, None, move || async move {
                 Ok((Link::open_polled(&address, &Key::unauthenticated()).await?, ()))
             })
                 .expect("the controller starts");

@@ -277,7 +277,7 @@ async fn key_to_goal(baud: u32) {
         timeout: Duration::from_millis(250),
         keymap: Keymap::builtin().expect("valid"),
     };
-    let handle = start(Console::new(profile), settings, None, move || async move {
+    let handle = start(Console::new(profile), settings, None, None, move || async move {
         Ok((Link::open_polled(&address, &Key::unauthenticated()).await?, ()))
     })
     .expect("the controller starts");

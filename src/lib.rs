@@ -20,3 +20,4 @@ pub mod path;
 pub mod profile;
 pub mod record;
 pub mod shape;
+pub mod viewer;

@@ -49,6 +49,47 @@ pub struct ConsoleArgs {
     /// Milliseconds without telemetry before the link counts as lost.
     #[arg(long, value_name = "MS", default_value_t = 250)]
     pub timeout_ms: u64,
+    #[command(flatten)]
+    pub foxglove: FoxgloveArgs,
+}
+
+/// The live view for Foxglove, on `console` and `replay`.
+#[derive(Debug, Clone, PartialEq, Args)]
+pub struct FoxgloveArgs {
+    /// Serve a live 3D view to Foxglove (read-only) on this address; default
+    /// 127.0.0.1:8765, this machine only (watch from elsewhere over SSH:
+    /// ssh -L 8765:127.0.0.1:8765 HOST).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::viewer::live::DEFAULT_ADDRESS)]
+    pub foxglove: Option<String>,
+    /// Let --foxglove listen on an address other machines reach: anyone on
+    /// that network can then watch the robot.
+    #[arg(long, requires = "foxglove")]
+    pub foxglove_remote: bool,
+}
+
+impl FoxgloveArgs {
+    /// The live view's address, checked: one other machines reach only with
+    /// --foxglove-remote (and a warning).
+    pub fn address(&self) -> anyhow::Result<Option<std::net::SocketAddr>> {
+        use std::net::ToSocketAddrs;
+        let Some(text) = &self.foxglove else { return Ok(None) };
+        let address = text
+            .to_socket_addrs()
+            .ok()
+            .and_then(|mut a| a.next())
+            .ok_or_else(|| anyhow::anyhow!("--foxglove {text}: give HOST:PORT, e.g. --foxglove 127.0.0.1:8765"))?;
+        if !address.ip().is_loopback() {
+            if !self.foxglove_remote {
+                anyhow::bail!(
+                    "--foxglove {text}: other machines could watch the robot there; to mean it add                      --foxglove-remote, or keep 127.0.0.1 and forward the port over SSH                      (ssh -L 8765:127.0.0.1:8765 HOST)"
+                );
+            }
+            eprintln!(
+                "warning: the live view listens on {address}: anyone who reaches it can watch the robot                  (nothing it sends can move it)"
+            );
+        }
+        Ok(Some(address))
+    }
 }
 
 /// Where diagnostics go by default: the user's state directory.
@@ -101,6 +142,7 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
         _ => None,
     };
     let key = super::keys::link_key(args.key.as_deref(), udp, "--link")?;
+    let foxglove = args.foxglove.address()?;
     // The recording keeps the profile's text, whole: the very text validated.
     let (profile, profile_text) = Profile::load_or_builtin_with_text(args.profile.as_deref())?;
     let record = if args.no_record { None } else { args.record.clone().or_else(crate::record::default_path) };
@@ -134,6 +176,7 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
         record: record.clone(),
         profile_text,
         key,
+        foxglove,
     })?;
     // The terminal is plain again: say where the session went.
     match record.as_deref().map(|p| (p, std::fs::metadata(p))) {

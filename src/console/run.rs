@@ -19,6 +19,8 @@ use crate::path::{ListOptions, Plan, Planner, Sequence};
 use crate::profile::Profile;
 use crate::record::{ActionRecord, LinkRecord, PlanRecord, Record, Recorder, RunRecord, SessionRecord};
 use crate::shape::ArmShape;
+use crate::viewer::live::Viewer;
+use crate::viewer::sample::ViewSample;
 use anyhow::Context;
 use crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 use futures_util::StreamExt;
@@ -49,6 +51,8 @@ pub struct Options {
     pub profile_text: String,
     /// The link's key (`--key`); the all-zero key without one.
     pub key: crate::link::auth::Key,
+    /// Serve the live view to Foxglove here (`--foxglove`).
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 /// Snapshots published per second while anything moves or a key was pressed
@@ -154,6 +158,7 @@ pub fn start<F, Fut, Keep>(
     console: Console,
     settings: Settings,
     recorder: Option<Arc<Recorder>>,
+    viewer: Option<Arc<Viewer>>,
     open: F,
 ) -> anyhow::Result<Handle>
 where
@@ -187,7 +192,8 @@ where
                 }
             };
             let _ = ready_tx.send(Ok(()));
-            let controller = Controller::new(console, link, settings, recorder, publish, feedback);
+            let mut controller = Controller::new(console, link, settings, recorder, publish, feedback);
+            controller.view = viewer.map(|viewer| ViewFeed { viewer, since: 0, last: None });
             controller.run(rx).await;
             drop(keep);
         });
@@ -266,6 +272,19 @@ pub fn run(options: Options) -> anyhow::Result<()> {
         }
     });
     console.recorder = recorder.clone();
+    // The scene is built whenever it is recorded or served.
+    let viewer = if recorder.is_some() || options.foxglove.is_some() {
+        let viewer = Viewer::start(Arc::new(options.profile.clone()), options.foxglove, recorder.clone())?;
+        if let Some(a) = viewer.address()
+            && !a.ip().is_loopback()
+        {
+            console.say(format!("the live view listens on {a}: anyone who reaches it can watch the robot"));
+        }
+        console.viewer = Some(viewer.view());
+        Some(Arc::new(viewer))
+    } else {
+        None
+    };
     if let Some(lowered) = &options.lowered {
         tracing::warn!(baud = lowered.baud, asked_hz = lowered.asked, rate_hz = lowered.rate, "{lowered}");
         console.say(lowered.to_string());
@@ -276,7 +295,7 @@ pub fn run(options: Options) -> anyhow::Result<()> {
         keymap: options.keymap.clone(),
     };
     let (address, profile, key) = (options.address.clone(), options.profile.clone(), options.key.clone());
-    let handle = start(console, settings, recorder.clone(), move || async move {
+    let handle = start(console, settings, recorder.clone(), viewer.clone(), move || async move {
         crate::pack::serve::connect(&address, &profile, &key).await.map_err(anyhow::Error::from)
     })?;
     if let Some(path) = &options.sequence {
@@ -307,6 +326,10 @@ pub fn run(options: Options) -> anyhow::Result<()> {
     drop(inputs);
     if thread.join().is_err() {
         tracing::error!("the stream's thread panicked");
+    }
+    // The scene's last messages go into the recording before it closes.
+    if let Some(v) = &viewer {
+        v.finish();
     }
     if let Some(r) = &recorder {
         r.finish();
@@ -449,8 +472,17 @@ fn link_record(event: &str, stats: &crate::link::stats::LinkStats) -> Record {
     })
 }
 
+/// The stream's end of the viewer: samples at its rate, and the messages it
+/// has been handed so far.
+struct ViewFeed {
+    viewer: Arc<Viewer>,
+    since: u64,
+    last: Option<Instant>,
+}
+
 /// The one owner of the real-time state.
 pub struct Controller {
+    view: Option<ViewFeed>,
     console: Console,
     link: Link,
     settings: Settings,
@@ -493,6 +525,7 @@ impl Controller {
         let mut console = console;
         console.link.unauthenticated = link.unauthenticated();
         Controller {
+            view: None,
             limits,
             explained: 0,
             console,
@@ -724,6 +757,9 @@ impl Controller {
         if let Some(r) = &self.recorder {
             self.console.recording = Some(r.view());
         }
+        if let Some(v) = &self.view {
+            self.console.viewer = Some(v.viewer.view());
+        }
         let snapshot =
             Snapshot { console: self.console.clone(), inputs: self.inputs, at: Instant::now(), quit: self.quit };
         self.publish.send_replace(Arc::new(snapshot));
@@ -807,6 +843,7 @@ impl Controller {
             }
         }
         self.was_lost = lost;
+        self.offer_view(now);
         let busy = self.console.busy();
         if busy != self.realtime {
             self.realtime = busy;
@@ -820,6 +857,21 @@ impl Controller {
         if news || self.last_publish.elapsed().as_secs_f64() >= 1.0 / rate {
             self.record_run();
             self.snapshot();
+        }
+    }
+
+    /// A sample for the viewer, at its rate. One it could not take is offered
+    /// again (with the messages said since) at the next.
+    fn offer_view(&mut self, now: Instant) {
+        let Some(feed) = &mut self.view else { return };
+        if feed.last.is_some_and(|l| now.duration_since(l).as_secs_f64() < 1.0 / crate::viewer::live::RATE_HZ) {
+            return;
+        }
+        feed.last = Some(now);
+        let sample = ViewSample::of(&self.console, crate::record::now_ns(), feed.since);
+        let said = sample.said;
+        if feed.viewer.offer(sample) {
+            feed.since = said;
         }
     }
 

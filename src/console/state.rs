@@ -276,6 +276,8 @@ pub struct Console {
     pub recording: Option<crate::record::RecordingView>,
     /// Where every message is recorded the moment it is said.
     pub recorder: Option<Arc<Recorder>>,
+    /// The scene for viewers, as the screen shows it (`None`: none is built).
+    pub viewer: Option<crate::viewer::live::ViewerView>,
     /// A line that heads the screen (a replay says so).
     pub banner: Option<String>,
     /// The operator stopped: latched until reset (`reset_stop`), and nothing
@@ -429,6 +431,7 @@ impl Console {
             said: 0,
             recording: None,
             recorder: None,
+            viewer: None,
             banner: None,
             estop: false,
             confirm: None,

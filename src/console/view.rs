@@ -151,7 +151,7 @@ pub fn draw(frame: &mut Frame, console: &Console, keymap: &Keymap, theme: &Theme
             Panel::Link => {
                 // Every line of the link panel (the gripper's and the recording's
                 // last), with room for the long ones to wrap.
-                let [link, log] = Layout::vertical([Constraint::Length(14), Constraint::Min(0)]).areas(body);
+                let [link, log] = Layout::vertical([Constraint::Length(15), Constraint::Min(0)]).areas(body);
                 link_panel(frame, link, console, theme, false);
                 log_panel(frame, log, console, theme, false);
             }
@@ -920,9 +920,27 @@ fn link_panel(frame: &mut Frame, area: Rect, console: &Console, theme: &Theme, b
                 None => Line::raw(format!("record   {}", r.path)),
             },
         },
+        view_line(console, theme),
     ];
     let title = folded_title(console, "link", boxed);
     frame.render_widget(Paragraph::new(lines).block(block(title, boxed, theme)).wrap(Wrap { trim: false }), area);
+}
+
+/// The scene for Foxglove: recorded, served live (to how many viewers), and
+/// whether samples were skipped because the viewer's thread fell behind.
+fn view_line(console: &Console, theme: &Theme) -> Line<'static> {
+    let Some(v) = &console.viewer else {
+        return Line::styled("view     off", theme.dim());
+    };
+    let live = match &v.address {
+        Some(a) => format!("live on {a}, {} viewer{}", v.viewers, if v.viewers == 1 { "" } else { "s" }),
+        None => "recorded only (live: --foxglove)".to_string(),
+    };
+    if v.skipped > 0 {
+        Line::styled(format!("view     {live}; {} samples SKIPPED (viewer thread behind)", v.skipped), theme.warn())
+    } else {
+        Line::raw(format!("view     {live}"))
+    }
 }
 
 /// How the link is signed, and whether the pack's limits are this profile's.

@@ -156,10 +156,12 @@ pub enum Record {
     Link(LinkRecord),
     Plan(PlanRecord),
     Run(RunRecord),
+    /// A message of the Foxglove scene, encoded (`crate::viewer`).
+    View(crate::viewer::ViewMessage),
 }
 
 impl Record {
-    fn topic(&self) -> &'static str {
+    fn topic(&self) -> &str {
         match self {
             Record::Session(_) => topic::SESSION,
             Record::Setpoint(_) => topic::SETPOINT,
@@ -169,6 +171,7 @@ impl Record {
             Record::Link(_) => topic::LINK,
             Record::Plan(_) => topic::PLAN,
             Record::Run(_) => topic::RUN,
+            Record::View(m) => &m.topic,
         }
     }
 
@@ -182,6 +185,7 @@ impl Record {
             Record::Link(r) => serde_json::to_vec(r),
             Record::Plan(r) => serde_json::to_vec(r),
             Record::Run(r) => serde_json::to_vec(r),
+            Record::View(m) => Ok(m.data.clone()),
         }
     }
 
@@ -242,7 +246,7 @@ pub struct Recorder {
 }
 
 /// Nanoseconds since the UNIX epoch: MCAP's log time.
-fn now_ns() -> u64 {
+pub fn now_ns() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
@@ -348,7 +352,7 @@ fn write_loop(
     rx: Receiver<(u64, Record)>,
     counters: &Counters,
 ) {
-    let mut channels: BTreeMap<&'static str, u16> = BTreeMap::new();
+    let mut channels: BTreeMap<String, u16> = BTreeMap::new();
     let mut sequence = 0u32;
     let mut last_flush = Instant::now();
     let fail = |why: String| {
@@ -378,9 +382,9 @@ fn write_loop(
             let topic = record.topic();
             let channel = match channels.get(topic) {
                 Some(&c) => c,
-                None => match schema::add_channel(&mut writer, topic) {
+                None => match schema::add_channel(&mut writer, &record) {
                     Ok(c) => {
-                        channels.insert(topic, c);
+                        channels.insert(topic.to_string(), c);
                         c
                     }
                     Err(e) => {
@@ -389,7 +393,14 @@ fn write_loop(
                     }
                 },
             };
-            let Ok(data) = record.json() else { continue };
+            let data = match record {
+                // Encoded already: written as it is.
+                Record::View(m) => m.data,
+                r => match r.json() {
+                    Ok(d) => d,
+                    Err(_) => continue,
+                },
+            };
             sequence = sequence.wrapping_add(1);
             let header =
                 mcap::records::MessageHeader { channel_id: channel, sequence, log_time, publish_time: log_time };

@@ -325,7 +325,7 @@ pub fn report(path: &Path) -> Result<Report, ReadError> {
                         a.max = a.max.max(error);
                     }
                 }
-                Record::Setpoint(_) => {}
+                Record::Setpoint(_) | Record::View(_) => {}
             }
         }
     };

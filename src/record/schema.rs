@@ -20,11 +20,18 @@ fn schema_of(topic: &str) -> (&'static str, schemars::Schema) {
     }
 }
 
-/// Add `topic`'s schema and channel (JSON messages, JSON schema).
+/// Add the schema and channel of `record`'s topic: ours are JSON messages with
+/// JSON schemas; the view's are Foxglove's schemas as the SDK gives them.
 pub(super) fn add_channel<W: std::io::Write + std::io::Seek>(
     writer: &mut mcap::Writer<W>,
-    topic: &str,
+    record: &super::Record,
 ) -> Result<u16, String> {
+    let topic = record.topic();
+    if let super::Record::View(m) = record {
+        let schema = m.kind.schema().ok_or_else(|| format!("no schema for {topic}"))?;
+        let schema_id = writer.add_schema(&schema.name, &schema.encoding, &schema.data).map_err(|e| e.to_string())?;
+        return writer.add_channel(schema_id, topic, m.kind.encoding(), &BTreeMap::new()).map_err(|e| e.to_string());
+    }
     let (name, schema) = schema_of(topic);
     let data = serde_json::to_vec(&schema).map_err(|e| e.to_string())?;
     let schema_id = writer.add_schema(name, "jsonschema", &data).map_err(|e| e.to_string())?;

@@ -11,6 +11,7 @@ use tendon::console::state::Console;
 use tendon::link::transport::Link;
 use tendon::profile::{BUILTIN_TEXT, Profile};
 use tendon::record::{QUEUE, Recorder, SessionRecord};
+use tendon::viewer::live::Viewer;
 
 /// A short cut beside the left arm's home, a few seconds long.
 pub const SHORT_CUT: &str = r#"
@@ -52,6 +53,7 @@ impl Drop for CutFile {
 pub struct Live {
     pub handle: Handle,
     pub recorder: Option<Arc<Recorder>>,
+    pub viewer: Option<Arc<Viewer>>,
 }
 
 impl Live {
@@ -68,7 +70,20 @@ impl Live {
         rate_hz: f64,
         record: Option<&std::path::Path>,
     ) -> Live {
-        let mut console = Console::new(profile);
+        Live::start_viewed(profile, text, link, rate_hz, record, None)
+    }
+
+    /// The same, serving the live view on `foxglove` if given. As in the
+    /// console, the scene is built whenever it is recorded or served.
+    pub fn start_viewed(
+        profile: Profile,
+        text: &str,
+        link: Link,
+        rate_hz: f64,
+        record: Option<&std::path::Path>,
+        foxglove: Option<std::net::SocketAddr>,
+    ) -> Live {
+        let mut console = Console::new(profile.clone());
         let recorder = record.map(|path| {
             let about = SessionRecord {
                 version: "test".into(),
@@ -79,14 +94,17 @@ impl Live {
             Arc::new(Recorder::start(path, about, QUEUE).expect("a recording"))
         });
         console.recorder = recorder.clone();
+        let viewer = (recorder.is_some() || foxglove.is_some()).then(|| {
+            Arc::new(Viewer::start(Arc::new(profile), foxglove, recorder.clone()).expect("the viewer starts"))
+        });
         let settings = Settings {
             period: Duration::from_secs_f64(1.0 / rate_hz),
             timeout: Duration::from_millis(250),
             keymap: Keymap::builtin().expect("valid"),
         };
-        let handle = start(console, settings, recorder.clone(), move || async move { Ok((link, ())) })
+        let handle = start(console, settings, recorder.clone(), viewer.clone(), move || async move { Ok((link, ())) })
             .expect("the controller starts");
-        Live { handle, recorder }
+        Live { handle, recorder, viewer }
     }
 
     /// The latest snapshot of the console.
@@ -151,6 +169,9 @@ impl Live {
         let Handle { inputs, thread, .. } = self.handle;
         drop(inputs);
         tokio::task::spawn_blocking(move || thread.join()).await.expect("joined").expect("no panic");
+        if let Some(v) = self.viewer {
+            tokio::task::spawn_blocking(move || v.finish()).await.expect("joined");
+        }
         if let Some(r) = &self.recorder {
             r.finish();
         }

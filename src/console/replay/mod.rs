@@ -444,6 +444,8 @@ impl Replay {
                 self.view.run = None;
             }
             Record::Run(r) => self.view.run = Some(r.clone()),
+            // The scene as it was drawn: the replay draws its own from the console.
+            Record::View(_) => {}
         }
     }
 
