@@ -182,9 +182,10 @@ fn assert_tool_frame_is_fk(frames: &FrameTransforms, profile: &Profile, goal: &t
 
 /// A console with the in-process pack, the live view on a free port of this
 /// machine, the arm armed and the short cut run to its end: the arm is bent.
-async fn bent(record: Option<&std::path::Path>) -> (Live, SocketAddr, Profile) {
+/// The pack runs while its handle is kept.
+async fn bent(record: Option<&std::path::Path>) -> (Live, SocketAddr, Profile, impl Sized) {
     let profile = Profile::builtin().expect("valid");
-    let (link, _running) = in_process(Pack::new(PackConfig::from_profile(&profile)), Impairments::default());
+    let (link, running) = in_process(Pack::new(PackConfig::from_profile(&profile)), Impairments::default());
     let any_port: SocketAddr = "127.0.0.1:0".parse().expect("an address");
     let mut live = Live::start_viewed(profile.clone(), BUILTIN_TEXT, link, 1000.0, record, Some(any_port));
     let address = live.viewer.as_ref().and_then(|v| v.address()).expect("the live view listens");
@@ -198,13 +199,13 @@ async fn bent(record: Option<&std::path::Path>) -> (Live, SocketAddr, Profile) {
     live.until("the cut", 20.0, |c| c.sequence.as_ref().is_some_and(|r| r.state == RunState::Finished)).await;
     // Settled: nothing left of the last move.
     live.until("the arm at rest", 5.0, |c| !c.arms[0].in_motion()).await;
-    (live, address, profile)
+    (live, address, profile, running)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_live_view_shows_the_robot_where_the_forward_kinematics_puts_it() {
     let _turn = ONE_AT_A_TIME.lock().await;
-    let (live, address, profile) = bent(None).await;
+    let (live, address, profile, _pack) = bent(None).await;
     let mut client = Client::connect(address).await;
 
     // Read-only: nothing a viewer could publish, call or set.
@@ -278,6 +279,28 @@ async fn the_live_view_shows_the_robot_where_the_forward_kinematics_puts_it() {
     let error = plot["arms"][0]["tip_error_mm"].as_f64().expect("a tip error");
     assert!(error < 1.0, "{plot}");
     assert_eq!(plot["following_counts"].as_array().map(Vec::len), Some(19));
+
+    // Whatever a viewer sends moves nothing, and the view goes on.
+    let commanded = live.console().commanded;
+    let junk = [
+        WsMessage::Text("not JSON at all".into()),
+        WsMessage::Text(
+            r#"{"op":"advertise","channels":[{"id":1,"topic":"/cmd","encoding":"json","schemaName":"x"}]}"#.into(),
+        ),
+        WsMessage::Binary(vec![1, 1, 0, 0, 0, b'{', b'}'].into()),
+        WsMessage::Text(r#"{"op":"setParameters","parameters":[{"name":"rate","value":5}]}"#.into()),
+        WsMessage::Text(r#"{"op":"callService","serviceId":1,"callId":1,"encoding":"json"}"#.into()),
+        WsMessage::Binary(vec![0xff; 64].into()),
+    ];
+    for message in junk {
+        client.socket.send(message).await.expect("sent");
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let after_junk = live.console();
+    assert_eq!(after_junk.commanded, commanded, "a viewer's messages moved the arm: {:?}", after_junk.log);
+    let mut other = Client::connect(address).await;
+    other.subscribe(&["/tendon/view/frames"]).await;
+    other.next_on("/tendon/view/frames", 0).await;
     live.quit().await;
 }
 
@@ -285,7 +308,7 @@ async fn the_live_view_shows_the_robot_where_the_forward_kinematics_puts_it() {
 async fn a_recording_holds_the_same_scene() {
     let _turn = ONE_AT_A_TIME.lock().await;
     let file = std::env::temp_dir().join(format!("tendon-viewer-{}.mcap", std::process::id()));
-    let (live, _, profile) = bent(Some(&file)).await;
+    let (live, _, profile, _pack) = bent(Some(&file)).await;
     // A moment at rest, for frames of the resting shape (quitting stops the
     // arm, and its goal becomes where it is measured).
     tokio::time::sleep(Duration::from_millis(300)).await;
@@ -321,4 +344,80 @@ async fn a_recording_holds_the_same_scene() {
     let frames = counts["/tendon/view/frames"] as f64;
     let setpoints = counts["/tendon/setpoint"] as f64;
     assert!(frames <= setpoints * 30.0 / 1000.0 * 1.1 + 2.0, "{frames} frames for {setpoints} setpoints");
+}
+
+/// The stream's tick intervals, from the setpoints' log times in a recording
+/// (each taken at its tick): the 99th percentile, ms.
+fn tick_p99_ms(file: &std::path::Path) -> (f64, usize) {
+    let bytes = std::fs::read(file).expect("the recording");
+    let mut times: Vec<u64> = mcap::MessageStream::new(&bytes)
+        .expect("MCAP")
+        .filter_map(Result::ok)
+        .filter(|m| m.channel.topic == "/tendon/setpoint")
+        .map(|m| m.log_time)
+        .collect();
+    times.sort_unstable();
+    let mut gaps: Vec<f64> = times.windows(2).map(|w| (w[1] - w[0]) as f64 * 1e-6).collect();
+    gaps.sort_by(f64::total_cmp);
+    let p99 = gaps.get(gaps.len() * 99 / 100).copied().unwrap_or(f64::NAN);
+    (p99, gaps.len())
+}
+
+/// The short cut run with the live view on, recorded; `stalled` has a viewer
+/// subscribe to every channel and then never read, while another reads.
+async fn run_cut(stalled: bool) -> (f64, usize, u64) {
+    let profile = Profile::builtin().expect("valid");
+    let (link, _running) = in_process(Pack::new(PackConfig::from_profile(&profile)), Impairments::default());
+    let file = std::env::temp_dir().join(format!("tendon-viewer-stall-{}-{stalled}.mcap", std::process::id()));
+    let _ = std::fs::remove_file(&file);
+    let any_port: SocketAddr = "127.0.0.1:0".parse().expect("an address");
+    let mut live = Live::start_viewed(profile, BUILTIN_TEXT, link, 1000.0, Some(&file), Some(any_port));
+    let address = live.viewer.as_ref().and_then(|v| v.address()).expect("the live view listens");
+    live.until("telemetry", 2.0, |c| c.pack.is_some()).await;
+    let mut clients = Vec::new();
+    if stalled {
+        // Subscribed to everything, then never read again: its socket's
+        // buffers fill, then the server's queue for it.
+        let mut staller = Client::connect(address).await;
+        let topics: Vec<String> = staller.channels.values().map(|c| c.topic.clone()).collect();
+        staller.subscribe(&topics.iter().map(String::as_str).collect::<Vec<_>>()).await;
+        clients.push(staller);
+    }
+    live.char('A');
+    live.until("arming", 2.0, |c| c.pack.is_some_and(|t| t.state == PackState::Armed)).await;
+    let cut = CutFile::new("stall");
+    live.load(&cut.0).await;
+    live.char('r');
+    let mut reader = Client::connect(address).await;
+    reader.subscribe(&["/tendon/view/frames", "/tendon/view/left/commanded"]).await;
+    let mut read = 0u64;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !live.console().sequence.as_ref().is_some_and(|r| r.state == RunState::Finished) {
+        assert!(Instant::now() < deadline, "the cut did not finish in 20 s");
+        if reader.read_one().await.is_some() {
+            read += 1;
+        }
+    }
+    let skipped = live.viewer.as_ref().map_or(0, |v| v.view().skipped);
+    assert_eq!(skipped, 0, "the viewer's thread fell behind the stream");
+    live.quit().await;
+    drop(clients);
+    let (p99, ticks) = tick_p99_ms(&file);
+    let _ = std::fs::remove_file(&file);
+    (p99, ticks, read)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_viewer_that_never_reads_does_not_change_the_stream_timing() {
+    let _turn = ONE_AT_A_TIME.lock().await;
+    let (free, free_ticks, _) = run_cut(false).await;
+    let (stalled, stalled_ticks, read) = run_cut(true).await;
+    eprintln!(
+        "tick p99 {free:.3} ms without a stalled viewer ({free_ticks} ticks), {stalled:.3} ms with one \
+         ({stalled_ticks} ticks); the other viewer read {read} messages"
+    );
+    assert!(free_ticks > 3000 && stalled_ticks > 3000);
+    assert!((stalled - free).abs() < 1.0, "p99 {stalled} ms with a stalled viewer, {free} ms without");
+    // The reading viewer was served all along: the cut takes seconds, at 30 frames a second.
+    assert!(read > 60, "{read}");
 }
