@@ -279,6 +279,7 @@ async fn the_live_view_shows_the_robot_where_the_forward_kinematics_puts_it() {
     let error = plot["arms"][0]["tip_error_mm"].as_f64().expect("a tip error");
     assert!(error < 1.0, "{plot}");
     assert_eq!(plot["following_counts"].as_array().map(Vec::len), Some(19));
+    layout_matches_the_view(&client, &plot);
 
     // Whatever a viewer sends moves nothing, and the view goes on.
     let commanded = live.console().commanded;
@@ -344,6 +345,69 @@ async fn a_recording_holds_the_same_scene() {
     let frames = counts["/tendon/view/frames"] as f64;
     let setpoints = counts["/tendon/setpoint"] as f64;
     assert!(frames <= setpoints * 30.0 / 1000.0 * 1.1 + 2.0, "{frames} frames for {setpoints} setpoints");
+}
+
+/// A message path of Foxglove's (`.arms[0].tip_error_mm`) in a JSON message.
+fn resolve<'a>(value: &'a serde_json::Value, path: &str) -> Option<&'a serde_json::Value> {
+    let mut at = value;
+    for part in path.split('.').filter(|p| !p.is_empty()) {
+        let (name, index) = match part.split_once('[') {
+            Some((name, rest)) => (name, Some(rest.trim_end_matches(']').parse::<usize>().ok()?)),
+            None => (part, None),
+        };
+        at = at.get(name)?;
+        if let Some(i) = index {
+            at = at.get(i)?;
+        }
+    }
+    Some(at)
+}
+
+/// docs/foxglove-layout.json shows what the view sends: its 3D panel's
+/// topics and its log's are advertised, and every plotted path is a number
+/// in the plot channel's messages.
+fn layout_matches_the_view(client: &Client, plot: &serde_json::Value) {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/foxglove-layout.json")).expect("the layout");
+    let layout: serde_json::Value = serde_json::from_str(&text).expect("the layout is JSON");
+    let panels = layout["configById"].as_object().expect("panels");
+    let mut plotted = 0;
+    for (id, config) in panels {
+        if id.starts_with("3D!") {
+            for topic in config["topics"].as_object().expect("3D topics").keys() {
+                client.channel(topic);
+            }
+            assert_eq!(config["followTf"], "robot");
+        } else if id.starts_with("Plot!") {
+            for series in config["paths"].as_array().expect("plot paths") {
+                let path = series["value"].as_str().expect("a path");
+                let field = path.strip_prefix("/tendon/view/plot").unwrap_or_else(|| panic!("{id}: {path}"));
+                let value = resolve(plot, field).unwrap_or_else(|| panic!("{id}: {path} is not in {plot}"));
+                assert!(value.is_number(), "{id}: {path} is {value}");
+                plotted += 1;
+            }
+        } else if id.starts_with("RosOut!") {
+            let (_, log) = client.channel(config["topicToRender"].as_str().expect("a topic"));
+            assert_eq!(log.schema_name, "foxglove.Log");
+        }
+    }
+    assert!(plotted >= 30, "{plotted} series");
+    // Every panel placed in the mosaic is configured.
+    fn leaves(node: &serde_json::Value, out: &mut Vec<String>) {
+        match node {
+            serde_json::Value::String(id) => out.push(id.clone()),
+            n => {
+                leaves(&n["first"], out);
+                leaves(&n["second"], out);
+            }
+        }
+    }
+    let mut placed = Vec::new();
+    leaves(&layout["layout"], &mut placed);
+    for id in &placed {
+        assert!(panels.contains_key(id), "{id} is placed but not configured");
+    }
+    assert_eq!(placed.len(), panels.len());
 }
 
 /// The stream's tick intervals, from the setpoints' log times in a recording
@@ -417,7 +481,9 @@ async fn a_viewer_that_never_reads_does_not_change_the_stream_timing() {
          ({stalled_ticks} ticks); the other viewer read {read} messages"
     );
     assert!(free_ticks > 3000 && stalled_ticks > 3000);
-    assert!((stalled - free).abs() < 1.0, "p99 {stalled} ms with a stalled viewer, {free} ms without");
+    // One-sided: the machine's own noise may make either run the slower; a
+    // stalled viewer must not make the stream later by a millisecond.
+    assert!(stalled - free < 1.0, "p99 {stalled} ms with a stalled viewer, {free} ms without");
     // The reading viewer was served all along: the cut takes seconds, at 30 frames a second.
     assert!(read > 60, "{read}");
 }

@@ -27,6 +27,8 @@ pub struct ReplayArgs {
     /// No colours (also when the NO_COLOR environment variable is set).
     #[arg(long)]
     pub no_color: bool,
+    #[command(flatten)]
+    pub foxglove: super::console::FoxgloveArgs,
 }
 
 pub fn run_replay(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
@@ -40,8 +42,13 @@ pub fn run_replay(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
         anyhow::bail!("replay needs a terminal; for a summary of the recording use `tendon report FILE`");
     }
+    let live = args.foxglove.address()?;
+    let viewer = match live {
+        Some(address) => Some(crate::viewer::live::Viewer::start(console.profile.clone(), Some(address), None)?),
+        None => None,
+    };
     let theme = crate::console::view::Theme::from_env(args.no_color);
-    crate::console::replay::run(replay, console, &keymap, &theme)?;
+    crate::console::replay::run(replay, console, &keymap, &theme, viewer.as_ref())?;
     Ok(ExitCode::SUCCESS)
 }
 

@@ -217,6 +217,11 @@ impl Replay {
     }
 
     /// The length of the recording, s: of what has been read, while reading.
+    /// The replay's clock as the recording's own time, ns since the UNIX epoch.
+    pub fn recorded_time_ns(&self) -> u64 {
+        self.start.saturating_add((self.clock.max(0.0) * 1e9) as u64)
+    }
+
     pub fn duration(&self) -> f64 {
         let index = self.lock();
         let end = index.chunks.last().map_or(index.last, |c| c.end.max(index.last));
@@ -541,10 +546,23 @@ fn telemetry(t: &TelemetryRecord) -> Telemetry {
     }
 }
 
-/// Replay an opened recording in the terminal until the operator quits.
-pub fn run(mut replay: Replay, mut console: Console, keymap: &Keymap, theme: &Theme) -> anyhow::Result<()> {
+/// Replay an opened recording in the terminal until the operator quits,
+/// serving what it shows to `viewer` (`--foxglove`) as it goes.
+pub fn run(
+    mut replay: Replay,
+    mut console: Console,
+    keymap: &Keymap,
+    theme: &Theme,
+    viewer: Option<&crate::viewer::live::Viewer>,
+) -> anyhow::Result<()> {
     replay.use_keymap(&mut console, keymap);
     let mut terminal = ratatui::try_init()?;
+    // A frame each 50 ms; with a viewer, at the view's rate.
+    let frame = match viewer {
+        Some(_) => Duration::from_secs_f64(1.0 / crate::viewer::live::RATE_HZ),
+        None => Duration::from_millis(50),
+    };
+    let mut since = 0;
     let result = (|| -> anyhow::Result<()> {
         let mut last = Instant::now();
         loop {
@@ -553,8 +571,16 @@ pub fn run(mut replay: Replay, mut console: Console, keymap: &Keymap, theme: &Th
             last = now;
             console.refresh_measured();
             console.banner = Some(replay.status());
+            if let Some(v) = viewer {
+                console.viewer = Some(v.view());
+                let sample = crate::viewer::sample::ViewSample::of(&console, replay.recorded_time_ns(), since);
+                let said = sample.said;
+                if v.offer(sample) {
+                    since = said;
+                }
+            }
             terminal.draw(|frame| draw(frame, &console, keymap, theme))?;
-            if crossterm::event::poll(Duration::from_millis(50))?
+            if crossterm::event::poll(frame)?
                 && let crossterm::event::Event::Key(key) = crossterm::event::read()?
                 && let Some(action) = super::run::key_action(keymap, &key)
             {
