@@ -20,7 +20,8 @@ use crate::shape::{ArmShape, CABLES, SECTIONS};
 use foxglove::Encode;
 use foxglove::messages::{
     ArrowPrimitive, Color, CylinderPrimitive, FrameTransform, FrameTransforms, LinePrimitive, Log, Point3, Quaternion,
-    SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3, line_primitive, log,
+    SceneEntity, SceneEntityDeletion, SceneUpdate, SpherePrimitive, Timestamp, Vector3, line_primitive, log,
+    scene_entity_deletion,
 };
 use serde::Serialize;
 use std::collections::VecDeque;
@@ -35,8 +36,15 @@ pub const DISK_THICKNESS_MM: f64 = 3.0;
 /// and this many points at most.
 const TRAIL_STEP_MM: f64 = 0.2;
 const TRAIL_POINTS: usize = 20_000;
-/// A shape counts as changed when a section's bend moves this much, rad (a
-/// micrometre at the tip).
+const TRAIL_PIECE: usize = 200;
+/// An arm's drawing goes out again when a section's end or its tool has
+/// moved this far (mm) since it was last sent: what a viewer can see. A cut
+/// at 2 mm/s is drawn 4 times a second, a rapid move 30 times.
+const VISIBLE_MM: f64 = 0.5;
+/// The clearance spheres at most this often (ns).
+const CLEARANCE_EVERY: u64 = 200_000_000;
+/// The frames count as changed when a section's bend moves this much, rad (a
+/// micrometre at the tip): they carry the exact pose.
 const CHANGED: f64 = 1e-6;
 
 const MM: f64 = 1e-3;
@@ -238,15 +246,80 @@ pub fn plan_entity(profile: &Profile, points: &[(usize, usize, Vec3)], time: u64
     e
 }
 
-/// The measured tool point's trail, per arm.
-pub fn trail_entity(trails: &[VecDeque<Vec3>], time: u64) -> SceneEntity {
-    let mut e = entity(time, "trail".into());
-    e.lines = trails
-        .iter()
-        .filter(|t| t.len() > 1)
-        .map(|t| strip(t.iter().copied(), 0.6, color(0.75, 0.1, 0.75, 1.0)))
-        .collect();
-    e
+/// The measured tool point's trail, in pieces: each piece an entity of its
+/// own (`trail/left/3`), so that only the piece being drawn goes out again
+/// and a viewer keeps the rest. Pieces past `TRAIL_POINTS` are deleted.
+#[derive(Debug, Clone, Default)]
+pub struct Trail {
+    pieces: VecDeque<(u64, Vec<Vec3>)>,
+    next: u64,
+    /// Pieces dropped since last sent, by id.
+    dropped: Vec<u64>,
+    cleared: bool,
+}
+
+impl Trail {
+    /// Add the tool point where it has moved far enough; true if added.
+    fn add(&mut self, tip: Vec3) -> bool {
+        if self.pieces.back().and_then(|(_, p)| p.last()).is_some_and(|last| (last - tip).norm() < TRAIL_STEP_MM) {
+            return false;
+        }
+        match self.pieces.back_mut() {
+            Some((_, piece)) if piece.len() < TRAIL_PIECE => piece.push(tip),
+            _ => {
+                // A new piece starts where the last ended, so the line is unbroken.
+                let start = self.pieces.back().and_then(|(_, p)| p.last().copied());
+                self.pieces.push_back((self.next, start.into_iter().chain([tip]).collect()));
+                self.next += 1;
+            }
+        }
+        while self.pieces.len() * TRAIL_PIECE > TRAIL_POINTS {
+            if let Some((id, _)) = self.pieces.pop_front() {
+                self.dropped.push(id);
+            }
+        }
+        true
+    }
+
+    fn clear(&mut self) {
+        self.pieces.clear();
+        self.dropped.clear();
+        self.cleared = true;
+    }
+
+    /// The trail's update for arm `arm`: its last piece (or, with `all`, every
+    /// piece), and the deletions of pieces dropped or cleared.
+    fn update(&mut self, arm: &str, all: bool, time: u64) -> (Vec<SceneEntity>, Vec<SceneEntityDeletion>) {
+        let id = |n: u64| format!("trail/{arm}/{n}");
+        let mut deletions: Vec<SceneEntityDeletion> = self
+            .dropped
+            .drain(..)
+            .map(|n| SceneEntityDeletion {
+                timestamp: timestamp(time),
+                r#type: scene_entity_deletion::Type::MatchingId as i32,
+                id: id(n),
+            })
+            .collect();
+        if std::mem::take(&mut self.cleared) {
+            deletions.push(SceneEntityDeletion {
+                timestamp: timestamp(time),
+                r#type: scene_entity_deletion::Type::All as i32,
+                id: String::new(),
+            });
+        }
+        let pieces = if all { self.pieces.len() } else { self.pieces.len().min(1) };
+        let entities = self
+            .pieces
+            .iter()
+            .skip(self.pieces.len() - pieces)
+            .map(|(n, points)| {
+                let mut e = entity(time, id(*n));
+                e.lines = vec![strip(points.iter().copied(), 0.6, color(0.75, 0.1, 0.75, 1.0))];
+                e
+            })
+            .collect();
+        (entities, deletions)
+    }
 }
 
 /// Each arm's jog target (an arrow along the tool axis asked for) and the
@@ -315,11 +388,17 @@ struct Sent<K> {
     at: u64,
 }
 
-impl<K: PartialEq> Sent<K> {
+impl<K> Sent<K> {
     /// Whether `key` is to be sent at `time`: changed, a keyframe due, or all asked for.
     fn due(&mut self, key: K, time: u64, all: bool, same: impl Fn(&K, &K) -> bool) -> bool {
-        let changed = self.key.as_ref().is_none_or(|k| !same(k, &key));
-        let due = all || changed || time.saturating_sub(self.at) >= KEYFRAME || time < self.at;
+        self.due_every(key, time, all, 0, same)
+    }
+
+    /// The same, a change sent at most every `every` ns.
+    fn due_every(&mut self, key: K, time: u64, all: bool, every: u64, same: impl Fn(&K, &K) -> bool) -> bool {
+        let since = time.saturating_sub(self.at);
+        let changed = self.key.as_ref().is_none_or(|k| !same(k, &key)) && since >= every;
+        let due = all || changed || since >= KEYFRAME || time < self.at;
         if due {
             self.key = Some(key);
             self.at = time;
@@ -328,13 +407,21 @@ impl<K: PartialEq> Sent<K> {
     }
 }
 
-fn same_shape(a: &ArmShape, b: &ArmShape) -> bool {
-    (0..SECTIONS).all(|i| (a.uv(i) - b.uv(i)).abs().max() < CHANGED)
+/// Where an arm's shape puts its sections' ends and its tool: what a viewer
+/// sees move.
+fn landmarks(arm: &Arm, shape: &ArmShape) -> Vec<Vec3> {
+    let f = forward(arm, shape);
+    f.section_end.iter().map(|p| p.translation.vector).chain([f.tool.translation.vector]).collect()
 }
 
-fn same_option_shape(a: &Option<ArmShape>, b: &Option<ArmShape>) -> bool {
+/// An arm's drawing as sent: its shape and its landmarks (none: not drawn).
+type Drawn = Option<(ArmShape, Vec<Vec3>)>;
+
+/// Whether two drawings of an arm look the same: none, or every landmark
+/// within `VISIBLE_MM`.
+fn looks_same(a: &Drawn, b: &Drawn) -> bool {
     match (a, b) {
-        (Some(a), Some(b)) => same_shape(a, b),
+        (Some((_, a)), Some((_, b))) => a.iter().zip(b).all(|(p, q)| (p - q).norm() < VISIBLE_MM),
         (None, None) => true,
         _ => false,
     }
@@ -354,9 +441,9 @@ pub struct Scene {
     profile: std::sync::Arc<Profile>,
     cables: Vec<Option<Cables>>,
     commanded: Vec<ArmShape>,
-    trails: Vec<VecDeque<Vec3>>,
-    sent_arms: Vec<[Sent<Option<ArmShape>>; 2]>,
-    sent_clearance: Vec<Sent<ArmShape>>,
+    trails: Vec<Trail>,
+    sent_arms: Vec<[Sent<Drawn>; 2]>,
+    sent_clearance: Vec<Sent<Drawn>>,
     sent_plan: Sent<usize>,
     sent_trail: Sent<usize>,
     sent_target: Sent<Vec<f64>>,
@@ -386,7 +473,7 @@ impl Scene {
         Scene {
             commanded: profile.arms.iter().map(|a| a.home).collect(),
             cables,
-            trails: vec![VecDeque::new(); n],
+            trails: vec![Trail::default(); n],
             sent_arms: (0..n).map(|_| [Sent::default(), Sent::default()]).collect(),
             sent_clearance: (0..n).map(|_| Sent::default()).collect(),
             sent_plan: Sent::default(),
@@ -442,13 +529,8 @@ impl Scene {
             shapes.push((self.commanded[i], sample.measured));
             if let Some(measured) = &sample.measured {
                 let tip = forward(arm, measured).tool.translation.vector;
-                let trail = &mut self.trails[i];
-                if trail.back().is_none_or(|last| (last - tip).norm() >= TRAIL_STEP_MM) {
-                    trail.push_back(tip);
+                if self.trails[i].add(tip) {
                     self.trail_points += 1;
-                    if trail.len() > TRAIL_POINTS {
-                        trail.pop_front();
-                    }
                 }
             }
         }
@@ -471,7 +553,8 @@ impl Scene {
         for (i, arm) in profile.arms.iter().enumerate() {
             let Some(&(commanded, measured)) = shapes.get(i) else { continue };
             for (k, shape) in [Some(commanded), measured].into_iter().enumerate() {
-                if !self.sent_arms[i][k].due(shape, t, all, same_option_shape) {
+                let key = shape.map(|sh| (sh, landmarks(arm, &sh)));
+                if !self.sent_arms[i][k].due(key, t, all, looks_same) {
                     continue;
                 }
                 let measured = k == 1;
@@ -482,7 +565,8 @@ impl Scene {
                 let topic = topic::arm(&arm.name, if measured { "measured" } else { "commanded" });
                 out.push(ViewMessage::encode(topic, Kind::SceneUpdate, t, &update));
             }
-            if self.sent_clearance[i].due(commanded, t, all, same_shape) {
+            let key = Some((commanded, landmarks(arm, &commanded)));
+            if self.sent_clearance[i].due_every(key, t, all, CLEARANCE_EVERY, looks_same) {
                 let update = SceneUpdate {
                     deletions: Vec::new(),
                     entities: vec![clearance_entity(arm, &commanded, profile.clearance_margin, t)],
@@ -498,7 +582,12 @@ impl Scene {
             out.push(ViewMessage::encode(topic::PLAN.into(), Kind::SceneUpdate, t, &update));
         }
         if self.sent_trail.due(self.trail_points, t, all, |a, b| a == b) {
-            let update = SceneUpdate { deletions: Vec::new(), entities: vec![trail_entity(&self.trails, t)] };
+            let mut update = SceneUpdate::default();
+            for (arm, trail) in profile.arms.iter().zip(&mut self.trails) {
+                let (entities, deletions) = trail.update(&arm.name, all, t);
+                update.entities.extend(entities);
+                update.deletions.extend(deletions);
+            }
             out.push(ViewMessage::encode(topic::TRAIL.into(), Kind::SceneUpdate, t, &update));
         }
         let targets: Vec<Pose> =
