@@ -197,3 +197,21 @@ fn a_running_sequence_shows_its_stage_progress_and_tracking() {
     let prompt = screen(&mut rig, 80, 24);
     assert!(line_with(&prompt, "load a sequence").contains("esc cancels and stops"));
 }
+
+#[test]
+fn the_link_panel_says_where_the_live_view_listens_and_when_it_fell_behind_at_80x24() {
+    use tendon::viewer::live::ViewerView;
+    let mut rig = bent();
+    rig.console.panel = Panel::Link;
+    assert!(line_with(&screen(&mut rig, 80, 24), "view ").contains("view     off"));
+    rig.console.viewer = Some(ViewerView { address: None, viewers: 0, skipped: 0, built: 10 });
+    assert!(line_with(&screen(&mut rig, 80, 24), "view ").contains("recorded only (live: --foxglove)"));
+    let live = ViewerView { address: Some("127.0.0.1:8765".into()), viewers: 1, skipped: 0, built: 10 };
+    rig.console.viewer = Some(live.clone());
+    assert!(line_with(&screen(&mut rig, 80, 24), "view ").contains("live on 127.0.0.1:8765, 1 viewer"));
+    rig.console.viewer = Some(ViewerView { viewers: 2, skipped: 7, ..live });
+    let screen = screen(&mut rig, 80, 24);
+    // Whole, wrapped if it must be: the count and what it means.
+    let text = screen.join(" ").split_whitespace().collect::<Vec<_>>().join(" ");
+    assert!(text.contains("live on 127.0.0.1:8765, 2 viewers; 7 samples SKIPPED (viewer thread behind)"), "{text}");
+}
