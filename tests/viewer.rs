@@ -487,3 +487,14 @@ async fn a_viewer_that_never_reads_does_not_change_the_stream_timing() {
     // The reading viewer was served all along: the cut takes seconds, at 30 frames a second.
     assert!(read > 60, "{read}");
 }
+
+#[test]
+fn a_port_in_use_is_refused_in_words() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").expect("a port");
+    let address = taken.local_addr().expect("its address");
+    let profile = std::sync::Arc::new(Profile::builtin().expect("valid"));
+    let refused = tendon::viewer::live::Viewer::start(profile, Some(address), None).expect_err("the port is taken");
+    let text = refused.to_string();
+    assert!(text.starts_with(&format!("cannot start the Foxglove live view on {address}:")), "{text}");
+    assert!(text.contains("give --foxglove a free port"), "{text}");
+}

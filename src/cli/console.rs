@@ -193,7 +193,20 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
 
 #[cfg(test)]
 mod tests {
-    use super::setpoint_rate;
+    use super::{FoxgloveArgs, setpoint_rate};
+
+    #[test]
+    fn the_live_view_listens_on_this_machine_unless_told_otherwise_in_so_many_words() {
+        let args = |a: &str, remote: bool| FoxgloveArgs { foxglove: Some(a.into()), foxglove_remote: remote };
+        let local = args("127.0.0.1:8765", false).address().expect("loopback");
+        assert_eq!(local.map(|a| a.to_string()).as_deref(), Some("127.0.0.1:8765"));
+        let refused = args("0.0.0.0:8765", false).address().expect_err("other machines reach it").to_string();
+        assert!(refused.contains("--foxglove-remote") && refused.contains("ssh -L 8765:127.0.0.1:8765"), "{refused}");
+        assert!(args("0.0.0.0:8765", true).address().is_ok_and(|a| a.is_some()));
+        let bad = args("eight thousand", false).address().expect_err("not an address").to_string();
+        assert!(bad.contains("give HOST:PORT"), "{bad}");
+        assert!(FoxgloveArgs { foxglove: None, foxglove_remote: false }.address().is_ok_and(|a| a.is_none()));
+    }
     use crate::link::transport::Address;
 
     fn address(text: &str) -> Address {

@@ -145,6 +145,8 @@ enum Found {
     Light(Record),
     State(String),
     Skipped,
+    /// The scene drawn for viewers: the replay draws its own.
+    View,
 }
 
 /// Read `file` to its end into `index`, a chunk at a time, until `stop` is set.
@@ -164,6 +166,7 @@ pub fn read_into(mut file: ChunkFile, index: &Arc<Mutex<Index>>, stop: &AtomicBo
                                 Ok(t) => Found::State(t.state.into_owned()),
                                 Err(_) => Found::Skipped,
                             },
+                            t if t.starts_with(crate::viewer::topic::PREFIX) => Found::View,
                             _ => parse(topic, data).map_or(Found::Skipped, Found::Light),
                         };
                         (*time, found)
@@ -180,6 +183,7 @@ pub fn read_into(mut file: ChunkFile, index: &Arc<Mutex<Index>>, stop: &AtomicBo
                         }
                         Found::State(state) => index.pack_state(time, &state),
                         Found::Skipped => index.skipped += 1,
+                        Found::View => {}
                     }
                 }
                 index.channels.clone_from(&file.channels);
