@@ -1,7 +1,8 @@
-//! `tendon report FILE [--json]`: what a recorded session did; `tendon replay
+//! `tendon report FILE [--json] [--plot DIR]`: what a recorded session did; `tendon replay
 //! FILE`: the console's screens driven by it.
 
-use crate::record::report::report;
+use crate::record::report::plot::write_figures;
+use crate::record::report::{report, report_with_series};
 use clap::Args;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -14,6 +15,9 @@ pub struct ReportArgs {
     /// One JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Also write the figures (SVG) into DIR, created if missing.
+    #[arg(long, value_name = "DIR")]
+    pub plot: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -46,7 +50,14 @@ pub fn run_replay(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
 }
 
 pub fn run_report(args: &ReportArgs) -> anyhow::Result<ExitCode> {
-    let r = report(&args.file)?;
+    let r = match &args.plot {
+        Some(dir) => {
+            let (mut r, series) = report_with_series(&args.file)?;
+            r.figures = Some(write_figures(&r, &series, dir)?);
+            r
+        }
+        None => report(&args.file)?,
+    };
     if args.json {
         super::out(&(serde_json::to_string_pretty(&r)? + "\n"))?;
     } else {

@@ -3,7 +3,11 @@
 //! measured cable lengths), following errors per motor, the link, and every
 //! fault and refusal with its time.
 
-use super::read::{ReadError, parse, stream_raw};
+pub mod plot;
+pub mod series;
+
+use super::chunks::{Decoded, map_chunks};
+use super::read::{ReadError, parse};
 use super::{Record, topic};
 use crate::cables::{CableLengths, shape_from_lengths, straight_lengths};
 use crate::kinematics::tool_pose;
@@ -13,6 +17,7 @@ use crate::motors::arm_motors;
 use crate::profile::Profile;
 use crate::shape::ArmShape;
 use serde::Serialize;
+use series::{LinkSample, Sample, Series, StageSeries};
 use std::path::Path;
 
 #[derive(Debug, Clone, Serialize, Default, PartialEq)]
@@ -92,6 +97,9 @@ pub struct Report {
     pub link_stats: LinkSummary,
     pub faults: Vec<Event>,
     pub refusals: Vec<Event>,
+    /// The figures `--plot` wrote, and those it could not draw.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub figures: Option<plot::Figures>,
 }
 
 /// The part of a telemetry record the report reads (the rest is skipped unparsed).
@@ -109,6 +117,7 @@ struct Accumulator {
     samples: usize,
     sum: f64,
     max: f64,
+    path: Vec<Sample>,
 }
 
 /// A run while it is read: its report so far, its last state, its stages' sums.
@@ -117,6 +126,8 @@ struct OpenRun {
     state: String,
     halted: Option<String>,
     stages: Vec<((usize, usize), Accumulator)>,
+    /// Its plan's points, for the figures.
+    points: std::sync::Arc<Vec<[f64; 6]>>,
 }
 
 /// The plan runs follow, while the next is loaded.
@@ -125,6 +136,7 @@ struct Loaded {
     name: String,
     path: String,
     stages: Vec<String>,
+    points: std::sync::Arc<Vec<[f64; 6]>>,
 }
 
 /// A run's outcome from its last state: (outcome, why).
@@ -138,224 +150,274 @@ fn outcome(state: &str, halted: Option<&str>) -> (&'static str, String) {
     }
 }
 
-/// Read the recording at `path` and report on it.
-pub fn report(path: &Path) -> Result<Report, ReadError> {
-    let mut r = Report { file: path.display().to_string(), ..Report::default() };
-    let mut profile: Option<Profile> = None;
-    let mut start: Option<u64> = None;
-    let mut last_time = 0u64;
-    let mut latest_positions: Option<Vec<i32>> = None;
-    let mut fits: Vec<Option<ArmShape>> = Vec::new();
-    let mut loaded = Loaded::default();
-    let mut open: Option<OpenRun> = None;
-    let mut runs: Vec<(OpenRun, Vec<String>)> = Vec::new();
-    let mut following = vec![(0usize, 0i64, 0.0f64); MOTORS];
-    let mut was_fault = false;
-    let mut setpoints = 0u64;
-    // Two threads: one reads and decompresses the file, this one parses and
-    // adds up, a batch of messages at a time.
-    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<(&'static str, u64, Vec<u8>)>>(8);
-    let reader = std::thread::spawn({
-        let path = path.to_path_buf();
-        move || {
-            let mut batch = Vec::with_capacity(4096);
-            let truncated = stream_raw(&path, |topic, time, data| {
-                let Some(&topic) = topic::ALL.iter().find(|t| **t == topic) else { return };
-                // Setpoints are only counted: their bytes need not travel.
-                let data = if topic == topic::SETPOINT { Vec::new() } else { data.to_vec() };
-                batch.push((topic, time, data));
-                if batch.len() == batch.capacity() {
-                    let _ = tx.send(std::mem::replace(&mut batch, Vec::with_capacity(4096)));
-                }
-            });
-            let _ = tx.send(batch);
-            truncated
-        }
-    });
-    let mut each = |topic: &str, time: u64, data: &[u8]| {
-        // Setpoints are only counted, and telemetry parsed for what the report
-        // uses: they are nearly all of a long file.
-        let record = match topic {
+/// What a worker makes of one chunk: its setpoints counted, and the
+/// records the report reads, parsed (telemetry only for what it uses).
+#[derive(Default)]
+struct Parsed {
+    setpoints: u64,
+    records: Vec<(u64, Item)>,
+}
+
+enum Item {
+    Telemetry(TelemetryUsed),
+    Other(Record),
+}
+
+/// Parse what the report reads of one chunk. Setpoints are only counted and
+/// other channels (the live view's scenes among them) passed over unread.
+fn parse_chunk(chunk: &Decoded) -> Parsed {
+    let mut parsed = Parsed::default();
+    for (topic, time, data) in chunk.messages() {
+        let item = match topic {
             topic::SETPOINT => {
-                setpoints += 1;
-                return;
+                parsed.setpoints += 1;
+                continue;
             }
             topic::TELEMETRY => match serde_json::from_slice::<TelemetryUsed>(data) {
-                Ok(t) => Record::Telemetry(super::TelemetryRecord {
-                    state: t.state,
-                    position: t.position,
-                    commanded: t.commanded,
-                    errors: t.errors,
-                    ..super::TelemetryRecord::default()
-                }),
-                Err(_) => return,
+                Ok(t) => Item::Telemetry(t),
+                Err(_) => continue,
             },
-            _ => match parse(topic, data) {
-                Some(r) => r,
-                None => return,
+            _ if topic::ALL.contains(&topic) => match parse(topic, data) {
+                Some(r) => Item::Other(r),
+                None => continue,
             },
+            _ => continue,
         };
-        {
-            let t0 = *start.get_or_insert(time);
-            last_time = last_time.max(time);
-            let at = (time.saturating_sub(t0)) as f64 * 1e-9;
-            match record {
-                Record::Session(s) => {
-                    r.version = s.version;
-                    r.link = s.link;
-                    profile = Profile::from_toml(&s.profile_toml, &s.profile_source).ok();
-                }
-                Record::Telemetry(t) => {
-                    r.telemetry += 1;
-                    let fault = t.state == "Fault";
-                    if fault && !was_fault {
-                        let motors: Vec<String> = t
-                            .errors
-                            .iter()
-                            .enumerate()
-                            .filter(|(_, e)| **e & crate::link::protocol::errors::FAULTS != 0)
-                            .map(|(i, e)| format!("motor {} {}", i + 1, crate::console::view::error_names(*e)))
-                            .collect();
-                        r.faults.push(Event { time_s: at, what: format!("pack in fault: {}", motors.join(", ")) });
-                    }
-                    was_fault = fault;
-                    if t.state == "Armed" {
-                        for (m, f) in following.iter_mut().enumerate() {
-                            if let (Some(&c), Some(&p)) = (t.commanded.get(m), t.position.get(m)) {
-                                let e = (i64::from(c) - i64::from(p)).abs();
-                                f.0 += 1;
-                                f.1 = f.1.max(e);
-                                f.2 += (e * e) as f64;
-                            }
-                        }
-                    }
-                    latest_positions = Some(t.position);
-                }
-                Record::Action(_) => r.actions += 1,
-                Record::Log(l) => {
-                    let text = l.text;
-                    if let Some(run) = &mut open {
-                        run.log(at, &text);
-                    }
-                    if text.contains("refused") || text.starts_with("cannot") || text.contains("FAILED") {
-                        r.refusals.push(Event { time_s: at, what: text });
-                    } else if text.starts_with("the pack reports a fault") {
-                        // Already listed, with its motors, from the telemetry.
-                    } else if text.contains("fault") || text.contains("STOP") || text.contains("halted") {
-                        r.faults.push(Event { time_s: at, what: text });
-                    }
-                }
-                Record::Link(l) => {
-                    if l.event == "lost" {
-                        r.link_stats.losses.push(Event { time_s: at, what: "link lost".into() });
-                    } else if l.event == "back" {
-                        r.link_stats.losses.push(Event { time_s: at, what: "link back".into() });
-                    }
-                    r.link_stats.sent = l.sent;
-                    r.link_stats.received = l.received;
-                    r.link_stats.lost = l.lost;
-                    r.link_stats.stale = l.stale;
-                    r.link_stats.sessions = l.sessions;
-                    r.link_stats.errors = l.errors.values().sum();
-                    r.link_stats.round_trip_ms = l.round_trip_ms;
-                }
-                Record::Plan(p) => {
-                    r.sequences.push(format!(
-                        "{} ({}){}",
-                        p.name,
-                        p.path,
-                        if p.passed { "" } else { ": preflight FAILED" }
-                    ));
-                    // A new plan ends the run of the last one, as it stood.
-                    if let Some(run) = open.take() {
-                        runs.push((run, std::mem::take(&mut loaded.stages)));
-                    }
-                    loaded = Loaded { name: p.name, path: p.path, stages: p.stages };
-                }
-                Record::Run(run) => {
-                    let ended = open.as_ref().is_some_and(|o| matches!(o.state.as_str(), "FINISHED" | "ABORTED"));
-                    if ended && let Some(o) = open.take() {
-                        runs.push((o, loaded.stages.clone()));
-                    }
-                    if open.is_none() {
-                        // A run starts when its clock first runs.
-                        if run.state != "RUNNING" {
-                            return;
-                        }
-                        open = Some(OpenRun {
-                            report: RunReport {
-                                run: runs.len() + 1,
-                                sequence: loaded.name.clone(),
-                                path: loaded.path.clone(),
-                                start_s: at,
-                                ..RunReport::default()
-                            },
-                            state: String::new(),
-                            halted: None,
-                            stages: Vec::new(),
-                        });
-                    }
-                    let Some(o) = &mut open else { return };
-                    o.report.end_s = at;
-                    if run.state == "HALTED" && o.state != "HALTED" {
-                        let why = run.halted.clone().or_else(|| o.halted.clone());
-                        o.report.halts.push(Event {
-                            time_s: at,
-                            what: why.clone().unwrap_or_else(|| "halted (the recording does not say why)".into()),
-                        });
-                        o.halted = why;
-                    } else if run.halted.is_some() {
-                        o.halted.clone_from(&run.halted);
-                    }
-                    o.state = run.state.clone();
-                    if run.state != "RUNNING" {
-                        return;
-                    }
-                    let (Some(profile), Some(positions)) = (&profile, &latest_positions) else { return };
-                    let Some(tip) = measured_tip(profile, run.arm, positions, &mut fits) else { return };
-                    let planned = Vec3::new(run.planned_mm[0], run.planned_mm[1], run.planned_mm[2]);
-                    let error = (tip - planned).norm();
-                    let key = (run.stage, run.arm);
-                    if o.stages.last().is_none_or(|(k, _)| *k != key) {
-                        o.stages.push((key, Accumulator::default()));
-                    }
-                    if let Some((_, a)) = o.stages.last_mut() {
-                        a.samples += 1;
-                        a.sum += error;
-                        a.max = a.max.max(error);
-                    }
-                }
-                Record::Setpoint(_) => {}
-            }
-        }
-    };
-    for batch in rx {
-        for (topic, time, data) in batch {
-            each(topic, time, &data);
-        }
+        parsed.records.push((time, item));
     }
-    let truncated =
-        reader.join().map_err(|_| ReadError::Io { path: r.file.clone(), reason: "the reader failed".into() })??;
+    parsed
+}
+
+/// Threads that decompress and parse chunks (the telemetry's JSON is most of
+/// the cost); this one adds up, in file order.
+fn workers() -> usize {
+    std::thread::available_parallelism().map_or(2, |n| n.get()).clamp(1, 4)
+}
+
+/// Read the recording at `path` and report on it.
+pub fn report(path: &Path) -> Result<Report, ReadError> {
+    report_with_series(path).map(|(r, _)| r)
+}
+
+/// The report, and the series over time its figures draw.
+pub fn report_with_series(path: &Path) -> Result<(Report, Series), ReadError> {
+    let mut r = Report { file: path.display().to_string(), ..Report::default() };
+    let mut fold = Fold::default();
+    let truncated = map_chunks(path, workers(), parse_chunk, |parsed| {
+        r.setpoints += parsed.setpoints;
+        for (time, item) in parsed.records {
+            fold.record(&mut r, time, item);
+        }
+    })?;
     r.truncated = truncated;
-    r.duration_s = start.map_or(0.0, |s| last_time.saturating_sub(s) as f64 * 1e-9);
-    let arm_name =
-        |i: usize| profile.as_ref().and_then(|p| p.arms.get(i)).map_or(format!("arm {i}"), |a| a.name.clone());
-    if let Some(run) = open.take() {
-        runs.push((run, loaded.stages));
+    Ok(fold.finish(r))
+}
+
+/// The report while the records are added up, in file order.
+#[derive(Default)]
+struct Fold {
+    profile: Option<Profile>,
+    start: Option<u64>,
+    last_time: u64,
+    latest_positions: Option<Vec<i32>>,
+    fits: Vec<Option<ArmShape>>,
+    loaded: Loaded,
+    open: Option<OpenRun>,
+    runs: Vec<(OpenRun, Vec<String>)>,
+    following: Vec<(usize, i64, f64)>,
+    was_fault: bool,
+    series: Series,
+}
+
+impl Fold {
+    fn record(&mut self, r: &mut Report, time: u64, item: Item) {
+        let t0 = *self.start.get_or_insert(time);
+        self.last_time = self.last_time.max(time);
+        let at = (time.saturating_sub(t0)) as f64 * 1e-9;
+        let record = match item {
+            Item::Telemetry(t) => return self.telemetry(r, at, t),
+            Item::Other(record) => record,
+        };
+        match record {
+            Record::Session(s) => {
+                r.version = s.version;
+                r.link = s.link;
+                self.profile = Profile::from_toml(&s.profile_toml, &s.profile_source).ok();
+            }
+            Record::Action(_) => r.actions += 1,
+            Record::Log(l) => {
+                let text = l.text;
+                if let Some(run) = &mut self.open {
+                    run.log(at, &text);
+                }
+                if text.contains("refused") || text.starts_with("cannot") || text.contains("FAILED") {
+                    r.refusals.push(Event { time_s: at, what: text });
+                } else if text.starts_with("the pack reports a fault") {
+                    // Already listed, with its motors, from the telemetry.
+                } else if text.contains("fault") || text.contains("STOP") || text.contains("halted") {
+                    r.faults.push(Event { time_s: at, what: text });
+                }
+            }
+            Record::Link(l) => {
+                if l.event == "lost" {
+                    r.link_stats.losses.push(Event { time_s: at, what: "link lost".into() });
+                } else if l.event == "back" {
+                    r.link_stats.losses.push(Event { time_s: at, what: "link back".into() });
+                }
+                self.series.link.push(LinkSample {
+                    time_s: at,
+                    event: l.event.clone(),
+                    sent: l.sent,
+                    lost: l.lost,
+                    round_trip_ms: l.round_trip_ms,
+                });
+                r.link_stats.sent = l.sent;
+                r.link_stats.received = l.received;
+                r.link_stats.lost = l.lost;
+                r.link_stats.stale = l.stale;
+                r.link_stats.sessions = l.sessions;
+                r.link_stats.errors = l.errors.values().sum();
+                r.link_stats.round_trip_ms = l.round_trip_ms;
+            }
+            Record::Plan(p) => {
+                r.sequences.push(format!(
+                    "{} ({}){}",
+                    p.name,
+                    p.path,
+                    if p.passed { "" } else { ": preflight FAILED" }
+                ));
+                // A new plan ends the run of the last one, as it stood.
+                if let Some(run) = self.open.take() {
+                    self.runs.push((run, std::mem::take(&mut self.loaded.stages)));
+                }
+                self.loaded =
+                    Loaded { name: p.name, path: p.path, stages: p.stages, points: std::sync::Arc::new(p.points) };
+            }
+            Record::Run(run) => self.run(at, &run),
+            Record::Setpoint(_) | Record::Telemetry(_) => {}
+        }
     }
-    r.runs = runs.into_iter().map(|(run, names)| run.finish(&names, &arm_name)).collect();
-    r.following = following
-        .into_iter()
-        .enumerate()
-        .map(|(m, (n, max, sq))| MotorFollowing {
-            motor: m + 1,
-            samples: n,
-            max_counts: max,
-            rms_counts: if n > 0 { (sq / n as f64).sqrt() } else { 0.0 },
-        })
-        .collect();
-    r.setpoints = setpoints;
-    Ok(r)
+
+    fn telemetry(&mut self, r: &mut Report, at: f64, t: TelemetryUsed) {
+        r.telemetry += 1;
+        let fault = t.state == "Fault";
+        if fault && !self.was_fault {
+            let motors: Vec<String> = t
+                .errors
+                .iter()
+                .enumerate()
+                .filter(|(_, e)| **e & crate::link::protocol::errors::FAULTS != 0)
+                .map(|(i, e)| format!("motor {} {}", i + 1, crate::console::view::error_names(*e)))
+                .collect();
+            r.faults.push(Event { time_s: at, what: format!("pack in fault: {}", motors.join(", ")) });
+        }
+        self.was_fault = fault;
+        if t.state == "Armed" {
+            if self.following.is_empty() {
+                self.following = vec![(0usize, 0i64, 0.0f64); MOTORS];
+            }
+            let mut errors = [None; MOTORS];
+            for (m, f) in self.following.iter_mut().enumerate() {
+                if let (Some(&c), Some(&p)) = (t.commanded.get(m), t.position.get(m)) {
+                    let e = (i64::from(c) - i64::from(p)).abs();
+                    f.0 += 1;
+                    f.1 = f.1.max(e);
+                    f.2 += (e * e) as f64;
+                    errors[m] = Some(e);
+                }
+            }
+            self.series.following.add(at, &errors);
+        }
+        self.latest_positions = Some(t.position);
+    }
+
+    fn run(&mut self, at: f64, run: &super::RunRecord) {
+        let ended = self.open.as_ref().is_some_and(|o| matches!(o.state.as_str(), "FINISHED" | "ABORTED"));
+        if ended && let Some(o) = self.open.take() {
+            self.runs.push((o, self.loaded.stages.clone()));
+        }
+        if self.open.is_none() {
+            // A run starts when its clock first runs.
+            if run.state != "RUNNING" {
+                return;
+            }
+            self.open = Some(OpenRun {
+                report: RunReport {
+                    run: self.runs.len() + 1,
+                    sequence: self.loaded.name.clone(),
+                    path: self.loaded.path.clone(),
+                    start_s: at,
+                    ..RunReport::default()
+                },
+                state: String::new(),
+                halted: None,
+                stages: Vec::new(),
+                points: self.loaded.points.clone(),
+            });
+        }
+        let Some(o) = &mut self.open else { return };
+        o.report.end_s = at;
+        if run.state == "HALTED" && o.state != "HALTED" {
+            let why = run.halted.clone().or_else(|| o.halted.clone());
+            o.report.halts.push(Event {
+                time_s: at,
+                what: why.clone().unwrap_or_else(|| "halted (the recording does not say why)".into()),
+            });
+            o.halted = why;
+        } else if run.halted.is_some() {
+            o.halted.clone_from(&run.halted);
+        }
+        o.state = run.state.clone();
+        if run.state != "RUNNING" {
+            return;
+        }
+        let (Some(profile), Some(positions)) = (&self.profile, &self.latest_positions) else { return };
+        let Some(tip) = measured_tip(profile, run.arm, positions, &mut self.fits) else { return };
+        let planned = Vec3::new(run.planned_mm[0], run.planned_mm[1], run.planned_mm[2]);
+        let error = (tip - planned).norm();
+        let key = (run.stage, run.arm);
+        if o.stages.last().is_none_or(|(k, _)| *k != key) {
+            o.stages.push((key, Accumulator::default()));
+        }
+        if let Some((_, a)) = o.stages.last_mut() {
+            a.samples += 1;
+            a.sum += error;
+            a.max = a.max.max(error);
+            a.path.push(Sample { time_s: at, tip: tip.into(), planned: run.planned_mm, error_mm: error });
+        }
+    }
+
+    fn finish(mut self, mut r: Report) -> (Report, Series) {
+        r.duration_s = self.start.map_or(0.0, |s| self.last_time.saturating_sub(s) as f64 * 1e-9);
+        let profile = &self.profile;
+        let arm_name =
+            |i: usize| profile.as_ref().and_then(|p| p.arms.get(i)).map_or(format!("arm {i}"), |a| a.name.clone());
+        if let Some(run) = self.open.take() {
+            self.runs.push((run, self.loaded.stages));
+        }
+        let mut series = self.series;
+        for (run, names) in self.runs {
+            let (report, stages) = run.finish(&names, &arm_name);
+            r.runs.push(report);
+            series.runs.push(stages);
+        }
+        if self.following.is_empty() {
+            self.following = vec![(0usize, 0i64, 0.0f64); MOTORS];
+        }
+        r.following = self
+            .following
+            .into_iter()
+            .enumerate()
+            .map(|(m, (n, max, sq))| MotorFollowing {
+                motor: m + 1,
+                samples: n,
+                max_counts: max,
+                rms_counts: if n > 0 { (sq / n as f64).sqrt() } else { 0.0 },
+            })
+            .collect();
+        series.duration_s = r.duration_s;
+        (r, series)
+    }
 }
 
 impl OpenRun {
@@ -375,25 +437,33 @@ impl OpenRun {
         }
     }
 
-    /// The run's report, its stages named from its plan's `names`.
-    fn finish(self, names: &[String], arm_name: &impl Fn(usize) -> String) -> RunReport {
+    /// The run's report, its stages named from its plan's `names`, and the
+    /// paths of its stages for the figures.
+    fn finish(self, names: &[String], arm_name: &impl Fn(usize) -> String) -> (RunReport, Vec<StageSeries>) {
         let (outcome, why) = outcome(&self.state, self.halted.as_deref());
         let mut report = self.report;
         report.outcome = outcome.into();
         report.why = why;
-        report.stages = self
-            .stages
-            .into_iter()
-            .map(|((stage, arm), a)| StageError {
+        let mut paths = Vec::new();
+        for ((stage, arm), a) in self.stages {
+            report.stages.push(StageError {
                 stage: stage + 1,
                 name: names.get(stage).cloned().unwrap_or_default(),
                 arm: arm_name(arm),
                 samples: a.samples,
                 mean_mm: if a.samples > 0 { a.sum / a.samples as f64 } else { 0.0 },
                 max_mm: a.max,
-            })
-            .collect();
-        report
+            });
+            // The plan's points of this stage and arm (time_s, arm, stage, x, y, z).
+            let planned = self
+                .points
+                .iter()
+                .filter(|p| p[2] == stage as f64 && p[1] == arm as f64)
+                .map(|p| [p[3], p[4], p[5]])
+                .collect();
+            paths.push(StageSeries { planned, measured: a.path });
+        }
+        (report, paths)
     }
 }
 
@@ -492,6 +562,15 @@ impl Report {
             s += &format!("  {title}: {}\n", events.len());
             for e in events {
                 s += &format!("    {:8.2} s  {}\n", e.time_s, e.what);
+            }
+        }
+        if let Some(figures) = &self.figures {
+            s += &format!("  figures: {} written\n", figures.written.len());
+            for f in &figures.written {
+                s += &format!("    {}  {}\n", f.file, f.what);
+            }
+            for n in &figures.not_drawn {
+                s += &format!("    not drawn: {}: {}\n", n.what, n.why);
             }
         }
         s
