@@ -48,7 +48,8 @@ impl Axis {
         let slope = spv / spp;
         let axis = Axis { slope, offset: mv - slope * mp };
         for &(p, v) in ticks {
-            assert!((axis.at(p) - v).abs() < 1e-6 + 0.01 * slope.abs(), "tick {v} at {p} off the line: {ticks:?}");
+            // Pixels are whole: half a pixel off at most.
+            assert!((axis.at(p) - v).abs() <= 0.6 * slope.abs(), "tick {v} at {p} off the line: {ticks:?}");
         }
         axis
     }
@@ -243,8 +244,9 @@ fn session() -> SessionRecord {
 fn hand_made(file: &Path) {
     let _ = std::fs::remove_file(file);
     let recorder = Recorder::start(file, session(), QUEUE).expect("a recording");
-    let t0 = 1_700_000_000_000_000_000u64;
-    recorder.record_at(t0, Record::Session(session()));
+    // After the session record, which the recorder stamps now.
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).expect("after 1970");
+    let t0 = u64::try_from(now.as_nanos()).expect("before 2554") + 1_000_000_000;
     for k in 0..10_000u64 {
         let commanded = [1000i32; MOTORS];
         let mut motors = [MotorReport { state: MotorState::Enabled, ..MotorReport::default() }; MOTORS];
@@ -308,8 +310,8 @@ fn a_recording_without_a_run_draws_what_it_can_and_says_what_it_cannot() {
     let svg = roxmltree::Document::parse(&following).expect("SVG");
     let texts: Vec<&str> =
         svg.descendants().filter_map(|n| n.has_tag_name("text").then(|| n.text().map(str::trim)).flatten()).collect();
-    for want in ["motor 3", "motor 19", "time (s)", "counts"] {
-        assert!(texts.contains(&want), "{want} missing: {texts:?}");
+    for want in ["motor 3", "motor 19 (gripper", "time (s)", "counts"] {
+        assert!(texts.iter().any(|t| t.starts_with(want)), "{want} missing: {texts:?}");
     }
     let lines = svg.descendants().filter(|n| n.has_tag_name("polyline") && n.attribute("stroke") == Some("#000000"));
     assert!(lines.count() >= MOTORS, "a line per motor");
@@ -328,7 +330,10 @@ fn a_recording_without_a_run_draws_what_it_can_and_says_what_it_cannot() {
     let (r, series) = tendon::record::report::report_with_series(&file).expect("a report");
     assert_eq!(r.following[2].max_counts, 40);
     let peak = series.following.motor(2).find(|&(_, e)| e == 40).expect("the peak in a bin");
-    assert!(peak.0 <= 6.0 && 6.0 < peak.0 + series.following.width_s, "{peak:?}");
+    // 6 s after the first frame (the recording starts with its session, before).
+    let first = series.following.motor(2).next().expect("a first bin");
+    let width = series.following.width_s;
+    assert!((peak.0 - first.0 - 6.0).abs() <= width, "{peak:?} {first:?} {width}");
     assert_eq!(series.link.iter().filter(|l| l.event == "stats").count(), 10);
 
     let _ = std::fs::remove_dir_all(dir.parent().expect("a parent"));

@@ -416,6 +416,7 @@ impl Fold {
             })
             .collect();
         series.duration_s = r.duration_s;
+        series.gripper_motor = profile.as_ref().and_then(|p| p.gripper.as_ref()).map(|g| usize::from(g.motor));
         (r, series)
     }
 }

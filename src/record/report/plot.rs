@@ -295,12 +295,6 @@ fn draw_path(area: &Area, title: &str, path: &StageSeries) -> Result<(), String>
         let ((x0, x1), (y0, y1)) = equal_ranges(xs, ys, plot);
         let mut chart = chart(&view, (x0, x1), (y0, y1))?;
         axes(&mut chart, "x (mm)", &format!("{name} (mm)"))?;
-        let planned = path.planned.iter().map(|p| (p[0], p[j]));
-        chart
-            .draw_series(DashedLineSeries::new(planned, 8, 5, BLACK.stroke_width(2)))
-            .map_err(e2s)?
-            .label("planned (dashed)")
-            .legend(|(x, y)| dashed(x, y, BLACK.stroke_width(2)));
         // The measured path in runs of one colour level, each joined to the next.
         let level = |e: f64| ((e / error_top * LEVELS as f64) as usize).min(LEVELS - 1);
         let mut from = 0;
@@ -315,6 +309,13 @@ fn draw_path(area: &Area, title: &str, path: &StageSeries) -> Result<(), String>
             chart.draw_series(LineSeries::new(run, colour.stroke_width(3))).map_err(e2s)?;
             from = to;
         }
+        // The plan over it: the dashes show where the two part.
+        let planned = path.planned.iter().map(|p| (p[0], p[j]));
+        chart
+            .draw_series(DashedLineSeries::new(planned, 8, 5, BLACK.stroke_width(1)))
+            .map_err(e2s)?
+            .label("planned (dashed)")
+            .legend(|(x, y)| dashed(x, y, BLACK.stroke_width(1)));
         // Circles every 2 s of the measured path: shape, not colour, says which it is.
         let mut next = f64::NEG_INFINITY;
         let marks: Vec<(f64, f64)> = path
@@ -335,7 +336,7 @@ fn draw_path(area: &Area, title: &str, path: &StageSeries) -> Result<(), String>
             .label("measured (solid, coloured by error; o every 2 s)")
             .legend(|(x, y)| {
                 EmptyElement::at((x, y))
-                    + PathElement::new(vec![(0, 0), (24, 0)], viridis(0.5).stroke_width(3))
+                    + Rectangle::new([(0, -1), (24, 2)], viridis(0.5).filled())
                     + Circle::new((12, 0), 4, BLACK.stroke_width(1))
             });
         legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
@@ -426,12 +427,24 @@ fn draw_following(area: &Area, series: &Series) -> Result<(), String> {
         seconds(bins.width_s)
     );
     let area = area.titled(&title, (FONT, 22)).map_err(e2s)?;
-    let top = nice_ceiling(bins.bins.iter().flatten().flatten().copied().max().unwrap_or(1) as f64 * 1.1);
+    let gripper = |m: usize| series.gripper_motor == Some(m + 1);
+    let largest = |motors: &dyn Fn(usize) -> bool| {
+        let max =
+            bins.bins.iter().flat_map(|b| b.iter().enumerate().filter(|(m, _)| motors(*m)).filter_map(|(_, e)| *e));
+        nice_ceiling(max.max().unwrap_or(1) as f64 * 1.1)
+    };
+    // One scale for the cables, so that panels compare at a glance.
+    let (cables_top, gripper_top) = (largest(&|m| !gripper(m)), largest(&gripper));
     let t1 = (bins.bins.len() as f64 * bins.width_s).max(series.duration_s).max(1.0);
     let panels = area.split_evenly((5, 4));
     for (m, panel) in panels.iter().enumerate().take(crate::link::protocol::MOTORS) {
+        let (caption, top) = if gripper(m) {
+            (format!("motor {} (gripper: a scale of its own)", m + 1), gripper_top)
+        } else {
+            (format!("motor {}", m + 1), cables_top)
+        };
         let mut chart = ChartBuilder::on(panel)
-            .caption(format!("motor {}", m + 1), (FONT, 14))
+            .caption(caption, (FONT, 14))
             .margin(6)
             .x_label_area_size(34)
             .y_label_area_size(54)

@@ -93,6 +93,9 @@ pub struct Series {
     /// Per run of the report, per stage of it (as `RunReport::stages`).
     pub runs: Vec<Vec<StageSeries>>,
     pub following: MaxBins,
+    /// The gripper's motor id: it stands short on purpose while it grips, so
+    /// its following error is drawn to a scale of its own.
+    pub gripper_motor: Option<usize>,
     pub link: Vec<LinkSample>,
 }
 
