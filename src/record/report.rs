@@ -5,6 +5,7 @@
 
 pub mod plot;
 pub mod series;
+mod telemetry;
 
 use super::chunks::{Decoded, map_chunks};
 use super::read::{ReadError, parse};
@@ -19,6 +20,7 @@ use crate::shape::ArmShape;
 use serde::Serialize;
 use series::{LinkSample, Sample, Series, StageSeries};
 use std::path::Path;
+use telemetry::TelemetryUsed;
 
 #[derive(Debug, Clone, Serialize, Default, PartialEq)]
 pub struct StageError {
@@ -102,15 +104,6 @@ pub struct Report {
     pub figures: Option<plot::Figures>,
 }
 
-/// The part of a telemetry record the report reads (the rest is skipped unparsed).
-#[derive(serde::Deserialize)]
-struct TelemetryUsed {
-    state: String,
-    position: Vec<i32>,
-    commanded: Vec<i32>,
-    errors: Vec<u16>,
-}
-
 /// Per-stage sums while they accumulate.
 #[derive(Default)]
 struct Accumulator {
@@ -173,9 +166,9 @@ fn parse_chunk(chunk: &Decoded) -> Parsed {
                 parsed.setpoints += 1;
                 continue;
             }
-            topic::TELEMETRY => match serde_json::from_slice::<TelemetryUsed>(data) {
-                Ok(t) => Item::Telemetry(t),
-                Err(_) => continue,
+            topic::TELEMETRY => match telemetry::parse(data) {
+                Some(t) => Item::Telemetry(t),
+                None => continue,
             },
             _ if topic::ALL.contains(&topic) => match parse(topic, data) {
                 Some(r) => Item::Other(r),

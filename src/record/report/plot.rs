@@ -81,7 +81,7 @@ pub fn viridis(v: f64) -> RGBColor {
 
 /// A scale's top: `max` rounded up to 1, 2 or 5 times a power of ten.
 fn nice_ceiling(max: f64) -> f64 {
-    if !(max > 0.0) || !max.is_finite() {
+    if max.is_nan() || max <= 0.0 || max.is_infinite() {
         return 1.0;
     }
     let p = 10f64.powf(max.log10().floor());
@@ -521,7 +521,9 @@ fn draw_link(area: &Area, link: &[LinkSample]) -> Result<(), String> {
         .collect();
     let events: Vec<(f64, &str)> =
         link.iter().filter(|l| l.event != "stats").map(|l| (l.time_s, l.event.as_str())).collect();
-    let panels: [(&Area, &[(f64, f64)], &str, &str, i32); 2] = [
+    // (area, values, axis, legend, dash: 0 solid)
+    type Panel<'p, 'b> = (&'p Area<'b>, &'p [(f64, f64)], &'static str, &'static str, i32);
+    let panels: [Panel; 2] = [
         (&upper, &rtt, "round trip (ms)", "round trip, once a second (solid, o)", 0),
         (&lower, &loss, "frames lost (% of sent)", "lost in each interval, % of frames sent (dashed, x)", 5),
     ];
