@@ -337,6 +337,20 @@ async fn a_recording_holds_the_same_scene() {
         }
     }
     assert_tool_frame_is_fk(&last_frames.expect("frames recorded"), &profile, &goal);
+    // The view's messages are in chunks of their own, which readers of the
+    // rest pass over by the chunk index.
+    let summary = mcap::Summary::read(&bytes).expect("readable").expect("a summary");
+    let mut view_chunks = 0;
+    for chunk in &summary.chunk_indexes {
+        let views: Vec<bool> = chunk
+            .message_index_offsets
+            .keys()
+            .map(|id| summary.channels[id].topic.starts_with("/tendon/view/"))
+            .collect();
+        assert!(views.iter().all(|v| *v) || views.iter().all(|v| !*v), "a chunk mixes the view and the rest");
+        view_chunks += usize::from(views.first() == Some(&true));
+    }
+    assert!(view_chunks > 0 && view_chunks < summary.chunk_indexes.len());
     // Beside the project's own channels, which report and replay read.
     for topic in ["/tendon/telemetry", "/tendon/setpoint", "/tendon/view/left/measured", "/tendon/view/plot"] {
         assert!(counts.get(topic).is_some_and(|&n| n > 0), "{topic}: {counts:?}");

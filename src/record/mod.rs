@@ -347,6 +347,9 @@ impl Drop for Recorder {
 }
 
 /// The writer thread: channels on first use, a chunk closed every second.
+/// The view's messages wait for the second's end and go into a chunk of
+/// their own after it: readers of the rest (`report`, `replay`) pass over
+/// those chunks by the chunk index without decompressing them.
 fn write_loop(
     mut writer: mcap::Writer<std::io::BufWriter<std::fs::File>>,
     rx: Receiver<(u64, Record)>,
@@ -355,10 +358,64 @@ fn write_loop(
     let mut channels: BTreeMap<String, u16> = BTreeMap::new();
     let mut sequence = 0u32;
     let mut last_flush = Instant::now();
+    let mut view: Vec<(u64, Record)> = Vec::new();
     let fail = |why: String| {
         tracing::warn!(why, "recording stopped");
         counters.stopped.store(true, Ordering::Relaxed);
         *counters.failed.lock().unwrap_or_else(|p| p.into_inner()) = Some(why);
+    };
+    let mut write = |writer: &mut mcap::Writer<_>, log_time: u64, record: Record| {
+        if counters.stopped.load(Ordering::Relaxed) {
+            counters.dropped.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        let topic = record.topic();
+        let channel = match channels.get(topic) {
+            Some(&c) => c,
+            None => match schema::add_channel(writer, &record) {
+                Ok(c) => {
+                    channels.insert(topic.to_string(), c);
+                    c
+                }
+                Err(e) => {
+                    fail(format!("cannot add channel {topic}: {e}"));
+                    return;
+                }
+            },
+        };
+        let data = match record {
+            // Encoded already: written as it is.
+            Record::View(m) => m.data,
+            r => match r.json() {
+                Ok(d) => d,
+                Err(_) => return,
+            },
+        };
+        sequence = sequence.wrapping_add(1);
+        let header = mcap::records::MessageHeader { channel_id: channel, sequence, log_time, publish_time: log_time };
+        if let Err(e) = writer.write_to_known_channel(&header, &data) {
+            fail(format!("cannot write: {e}"));
+            return;
+        }
+        counters.written.fetch_add(1, Ordering::Relaxed);
+    };
+    // Close the chunk of the rest, then write the view's messages as one of their own.
+    let flush = |writer: &mut mcap::Writer<_>,
+                 view: &mut Vec<(u64, Record)>,
+                 write: &mut dyn FnMut(&mut mcap::Writer<_>, u64, Record)| {
+        if counters.stopped.load(Ordering::Relaxed) {
+            return;
+        }
+        let mut result = writer.flush();
+        if result.is_ok() && !view.is_empty() {
+            for (log_time, record) in view.drain(..) {
+                write(writer, log_time, record);
+            }
+            result = writer.flush();
+        }
+        if let Err(e) = result {
+            fail(format!("cannot flush: {e}"));
+        }
     };
     // The writer wakes on its own every few milliseconds and takes what has
     // queued: a blocking receive would have every record the console queues
@@ -375,46 +432,15 @@ fn write_loop(
                     break;
                 }
             };
-            if counters.stopped.load(Ordering::Relaxed) {
-                counters.dropped.fetch_add(1, Ordering::Relaxed);
-                continue;
+            if matches!(record, Record::View(_)) {
+                view.push((log_time, record));
+            } else {
+                write(&mut writer, log_time, record);
             }
-            let topic = record.topic();
-            let channel = match channels.get(topic) {
-                Some(&c) => c,
-                None => match schema::add_channel(&mut writer, &record) {
-                    Ok(c) => {
-                        channels.insert(topic.to_string(), c);
-                        c
-                    }
-                    Err(e) => {
-                        fail(format!("cannot add channel {topic}: {e}"));
-                        continue;
-                    }
-                },
-            };
-            let data = match record {
-                // Encoded already: written as it is.
-                Record::View(m) => m.data,
-                r => match r.json() {
-                    Ok(d) => d,
-                    Err(_) => continue,
-                },
-            };
-            sequence = sequence.wrapping_add(1);
-            let header =
-                mcap::records::MessageHeader { channel_id: channel, sequence, log_time, publish_time: log_time };
-            if let Err(e) = writer.write_to_known_channel(&header, &data) {
-                fail(format!("cannot write: {e}"));
-                continue;
-            }
-            counters.written.fetch_add(1, Ordering::Relaxed);
         }
-        if last_flush.elapsed() >= FLUSH_EVERY && !counters.stopped.load(Ordering::Relaxed) {
+        if last_flush.elapsed() >= FLUSH_EVERY || !open {
             last_flush = Instant::now();
-            if let Err(e) = writer.flush() {
-                fail(format!("cannot flush: {e}"));
-            }
+            flush(&mut writer, &mut view, &mut write);
         }
     }
     if !counters.stopped.load(Ordering::Relaxed)

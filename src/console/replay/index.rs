@@ -173,6 +173,12 @@ pub fn read_into(mut file: ChunkFile, index: &Arc<Mutex<Index>>, stop: &AtomicBo
                     })
                     .collect();
                 let mut index = lock();
+                index.read = span.offset + span.len;
+                // A chunk of the view's messages alone (the recorder writes them
+                // apart) has nothing to replay: seeks never land in it.
+                if !found.is_empty() && found.iter().all(|(_, f)| matches!(f, Found::View)) {
+                    return !stop.load(Ordering::Relaxed);
+                }
                 for (time, found) in found {
                     match found {
                         Found::Light(record) => index.add(time, record),
