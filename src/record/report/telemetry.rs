@@ -21,6 +21,8 @@ pub(super) fn parse(data: &[u8]) -> Option<TelemetryUsed> {
 /// A compact JSON object of numbers, strings without escapes and arrays of
 /// numbers, as serde_json writes the record; None for anything else.
 fn fast(data: &[u8]) -> Option<TelemetryUsed> {
+    // What is not UTF-8 is not JSON: serde refuses it, whatever the scan skips.
+    std::str::from_utf8(data).ok()?;
     let mut s = Scan { data, at: 0 };
     s.byte(b'{')?;
     let (mut state, mut position, mut commanded, mut errors) = (None, None, None, None);
@@ -61,11 +63,6 @@ fn fast(data: &[u8]) -> Option<TelemetryUsed> {
         }
     }
     Some(TelemetryUsed { state: state?, position: position?, commanded: commanded?, errors: errors? })
-}
-
-/// A byte of a JSON number.
-fn numeric(b: u8) -> bool {
-    matches!(b, b'0'..=b'9' | b'-' | b'+' | b'.' | b'e' | b'E')
 }
 
 struct Scan<'a> {
@@ -137,21 +134,60 @@ impl<'a> Scan<'a> {
         }
     }
 
+    /// Digits, at least one: how many.
+    fn digits(&mut self) -> usize {
+        let from = self.at;
+        while self.data.get(self.at).is_some_and(u8::is_ascii_digit) {
+            self.at += 1;
+        }
+        self.at - from
+    }
+
+    /// A JSON number, to its grammar: `-`? (0 | [1-9][0-9]*) (. digits)? ([eE] [+-]? digits)?
+    fn number(&mut self) -> Option<()> {
+        if self.data.get(self.at) == Some(&b'-') {
+            self.at += 1;
+        }
+        let from = self.at;
+        let whole = self.digits();
+        if whole == 0 || (whole > 1 && self.data[from] == b'0') {
+            return None;
+        }
+        if self.data.get(self.at) == Some(&b'.') {
+            self.at += 1;
+            (self.digits() > 0).then_some(())?;
+        }
+        if matches!(self.data.get(self.at), Some(b'e' | b'E')) {
+            self.at += 1;
+            if matches!(self.data.get(self.at), Some(b'+' | b'-')) {
+                self.at += 1;
+            }
+            (self.digits() > 0).then_some(())?;
+        }
+        Some(())
+    }
+
     /// A number, a string, or an array of numbers; anything else is None.
     fn skip_value(&mut self) -> Option<()> {
         match *self.data.get(self.at)? {
             b'"' => self.string().map(|_| ()),
             b'[' => {
                 // Numbers only inside: no nesting, no strings.
-                let len = self.data[self.at + 1..].iter().position(|&b| !(numeric(b) || b == b','))?;
-                self.at += 1 + len;
-                self.byte(b']')
+                self.at += 1;
+                if self.data.get(self.at) == Some(&b']') {
+                    self.at += 1;
+                    return Some(());
+                }
+                loop {
+                    self.number()?;
+                    match self.next()? {
+                        b',' => continue,
+                        b']' => return Some(()),
+                        _ => return None,
+                    }
+                }
             }
-            b'-' | b'0'..=b'9' => {
-                let len = self.data[self.at..].iter().position(|&b| !numeric(b))?;
-                self.at += len;
-                Some(())
-            }
+            b'-' | b'0'..=b'9' => self.number(),
             _ => None,
         }
     }
@@ -206,6 +242,27 @@ mod tests {
             let serde = serde_json::from_slice::<TelemetryUsed>(case.as_bytes()).ok();
             assert!(fast(case.as_bytes()).is_none(), "the fast path took {case}");
             assert_eq!(parse(case.as_bytes()), serde, "{case}");
+        }
+    }
+
+    proptest::proptest! {
+        /// Whatever the bytes (a frame with any byte changed, or noise), the
+        /// fast path never panics, and what it takes serde takes the same.
+        #[test]
+        fn the_fast_path_agrees_with_serde_on_any_bytes(
+            k in -100_000i32..100_000,
+            at in 0usize..2000,
+            byte in proptest::prelude::any::<u8>(),
+            noise in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..64),
+        ) {
+            let mut data = recorded(k);
+            let at = at % data.len();
+            data[at] = byte;
+            for case in [data, noise] {
+                if let Some(fast) = fast(&case) {
+                    proptest::prop_assert_eq!(Some(fast), serde_json::from_slice::<TelemetryUsed>(&case).ok());
+                }
+            }
         }
     }
 }
