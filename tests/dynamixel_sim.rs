@@ -340,7 +340,10 @@ fn overheating_shows_as_the_alert_and_its_bit() {
         sleep(Duration::from_millis(10));
     };
     assert_eq!(r.data, hardware_error::OVERHEATING);
-    assert!(bus.read_u8(1, PRESENT_TEMPERATURE.address).expect("read").data > 80, "above the limit of 80 C");
+    // Past the limit of 80 C; Present Temperature holds whole degrees
+    // (rounded), so a winding at 80.3 C reads 80.
+    let t = bus.read_u8(1, PRESENT_TEMPERATURE.address).expect("read").data;
+    assert!(t >= 80, "{t} C: not at the limit of 80 C");
     assert_eq!(bus.read_u8(1, TORQUE_ENABLE.address).expect("read").data, 0, "Shutdown has bit 2");
 }
 
