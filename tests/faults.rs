@@ -5,6 +5,11 @@ mod common;
 use common::live::{CutFile, Live};
 use crossterm::event::{KeyCode, KeyModifiers};
 use std::time::{Duration, Instant};
+
+/// Each test runs a console's 1 kHz stream and checks its timing or rate: on
+/// two cores, one at a time (three at once starved the hostile peer's count
+/// of setpoints in CI).
+static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 use tendon::console::sequence::RunState;
 use tendon::link::auth::{Key, Signer};
 use tendon::link::limits::Limits;
@@ -23,6 +28,7 @@ fn run_state(live: &Live) -> Option<RunState> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_link_lost_mid_cut_halts_disarms_and_nothing_moves_until_rearmed() {
+    let _turn = ONE_AT_A_TIME.lock().await;
     let profile = Profile::builtin().expect("valid");
     let (link, running) = in_process(Pack::new(PackConfig::from_profile(&profile)), Impairments::default());
     let mut live = Live::start(link, 1000.0, None);
@@ -166,6 +172,7 @@ async fn hostile(socket: UdpSocket, profile: Profile, seconds: f64) -> (u64, u64
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_hostile_peer_is_counted_and_shown_and_never_gets_a_setpoint_outside_the_limits() {
+    let _turn = ONE_AT_A_TIME.lock().await;
     let profile = Profile::builtin().expect("valid");
     let socket = UdpSocket::bind("127.0.0.1:0").await.expect("a socket");
     let address = Address::Udp(socket.local_addr().expect("bound").to_string());
@@ -209,6 +216,7 @@ async fn a_hostile_peer_is_counted_and_shown_and_never_gets_a_setpoint_outside_t
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn with_five_percent_loss_and_20_ms_delay_jogs_and_cuts_still_work() {
+    let _turn = ONE_AT_A_TIME.lock().await;
     let profile = Profile::builtin().expect("valid");
     let impairments = Impairments { drop: 0.05, delay: Duration::from_millis(20), seed: 5, ..Impairments::default() };
     let (link, running) = in_process(Pack::new(PackConfig::from_profile(&profile)), impairments);
