@@ -320,11 +320,15 @@ async fn a_recording_holds_the_same_scene() {
     let bytes = std::fs::read(&file).expect("the recording");
     let _ = std::fs::remove_file(&file);
     let mut last_frames = None;
+    let mut frame_times = Vec::new();
     let mut counts: BTreeMap<String, usize> = BTreeMap::new();
     for message in mcap::MessageStream::new(&bytes).expect("MCAP") {
         let message = message.expect("a message");
         let topic = message.channel.topic.clone();
         *counts.entry(topic.clone()).or_default() += 1;
+        if topic == "/tendon/view/frames" {
+            frame_times.push(message.log_time);
+        }
         if topic == "/tendon/view/frames" && message.log_time <= at_rest {
             let schema = message.channel.schema.as_ref().expect("a schema");
             assert_eq!((schema.name.as_str(), schema.encoding.as_str()), ("foxglove.FrameTransforms", "protobuf"));
@@ -355,10 +359,13 @@ async fn a_recording_holds_the_same_scene() {
     for topic in ["/tendon/telemetry", "/tendon/setpoint", "/tendon/view/left/measured", "/tendon/view/plot"] {
         assert!(counts.get(topic).is_some_and(|&n| n > 0), "{topic}: {counts:?}");
     }
-    // The scene at 30 a second at most, whatever the stream's 1000.
-    let frames = counts["/tendon/view/frames"] as f64;
-    let setpoints = counts["/tendon/setpoint"] as f64;
-    assert!(frames <= setpoints * 30.0 / 1000.0 * 1.1 + 2.0, "{frames} frames for {setpoints} setpoints");
+    // The scene at 30 a second at most, whatever the stream's 1000: over the
+    // frames' own span (the stream on a busy machine sends fewer setpoints,
+    // so they are no clock for it).
+    let span_s = frame_times.last().zip(frame_times.first()).map_or(0.0, |(l, f)| (l - f) as f64 * 1e-9);
+    let intervals = frame_times.len().saturating_sub(1) as f64;
+    assert!(intervals <= span_s * 30.0 + 1.0, "{intervals} frame intervals in {span_s} s");
+    assert!(intervals >= 10.0, "{intervals} frame intervals");
 }
 
 /// A message path of Foxglove's (`.arms[0].tip_error_mm`) in a JSON message.
