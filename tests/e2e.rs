@@ -10,6 +10,16 @@ use std::path::PathBuf;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
+/// Each test runs the real console (and some a pack) in tmux and waits on its
+/// screen: on two cores, one at a time (six at once left a replay's seek
+/// unshown for 20 s in CI).
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn turn() -> std::sync::MutexGuard<'static, ()> {
+    // A test that failed holding it poisons it; the next still runs.
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 /// A tmux server of our own, killed when the test ends however it ends.
 struct Tmux {
     socket: String,
@@ -108,6 +118,7 @@ fn start_sized(tmux: &Tmux, log: &std::path::Path, args: &str, (width, height): 
 /// micrometre), and the bottom line says what happened.
 #[test]
 fn the_first_jog_from_home_moves_the_arm_and_says_what_was_held_back() {
+    let _turn = turn();
     let tmux = Tmux::new("reach");
     let log = temp("reach.log");
     let status = start_sized(&tmux, &log, "--no-record", (80, 24));
@@ -133,6 +144,7 @@ fn the_first_jog_from_home_moves_the_arm_and_says_what_was_held_back() {
 
 #[test]
 fn the_console_arms_jogs_stops_and_quits_cleanly() {
+    let _turn = turn();
     let tmux = Tmux::new("jog");
     let log = temp("jog.log");
     let status = start(&tmux, &log, "");
@@ -208,6 +220,7 @@ fn the_console_arms_jogs_stops_and_quits_cleanly() {
 /// while it is still being read, and seeks as the operator asks.
 #[test]
 fn replay_opens_a_large_recording_at_once_and_seeks() {
+    let _turn = turn();
     use common::synthetic;
     let file = temp("large.mcap");
     synthetic::write(&file, 600.0, 1000.0);
@@ -236,6 +249,7 @@ fn replay_opens_a_large_recording_at_once_and_seeks() {
 
 #[test]
 fn keys_act_only_on_what_the_screen_shows_a_stop_latches_and_set_zero_asks() {
+    let _turn = turn();
     let tmux = Tmux::new("operator");
     let log = temp("operator.log");
     let status = start(&tmux, &log, "console --no-record");
@@ -275,6 +289,7 @@ fn keys_act_only_on_what_the_screen_shows_a_stop_latches_and_set_zero_asks() {
 
 #[test]
 fn a_terminal_that_goes_away_stops_the_robot() {
+    let _turn = turn();
     let tmux = Tmux::new("hangup");
     let log = temp("hangup.log");
     let _status = start(&tmux, &log, "console --link mock");
@@ -327,6 +342,7 @@ fn probe_pack(port: u16) -> tendon::link::protocol::Telemetry {
 
 #[test]
 fn killed_mid_motion_the_pack_stops_on_its_watchdog_and_the_recording_reads() {
+    let _turn = turn();
     use tendon::link::protocol::PackState;
     let tmux = Tmux::new("kill");
     // The pack in a process of its own, as hardware would be.
