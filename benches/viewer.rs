@@ -157,7 +157,7 @@ fn scene_share(file: &std::path::Path) {
     let Ok(messages) = mcap::MessageStream::new(&bytes) else { return };
     let (mut scene, mut rest, mut first, mut last) = (0usize, 0usize, u64::MAX, 0u64);
     for m in messages.flatten() {
-        if m.channel.topic.starts_with(tendon::viewer::topic::PREFIX) {
+        if tendon::viewer::topic::is_view(&m.channel.topic) {
             scene += m.data.len();
         } else {
             rest += m.data.len();

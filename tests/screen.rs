@@ -204,9 +204,9 @@ fn the_link_panel_says_where_the_live_view_listens_and_when_it_fell_behind_at_80
     let mut rig = bent();
     rig.console.panel = Panel::Link;
     assert!(line_with(&screen(&mut rig, 80, 24), "view ").contains("view     off"));
-    rig.console.viewer = Some(ViewerView { address: None, viewers: 0, skipped: 0, built: 10 });
+    rig.console.viewer = Some(ViewerView { address: None, viewers: 0, skipped: 0 });
     assert!(line_with(&screen(&mut rig, 80, 24), "view ").contains("recorded only (live: --foxglove)"));
-    let live = ViewerView { address: Some("127.0.0.1:8765".into()), viewers: 1, skipped: 0, built: 10 };
+    let live = ViewerView { address: Some("127.0.0.1:8765".into()), viewers: 1, skipped: 0 };
     rig.console.viewer = Some(live.clone());
     assert!(line_with(&screen(&mut rig, 80, 24), "view ").contains("live on 127.0.0.1:8765, 1 viewer"));
     rig.console.viewer = Some(ViewerView { viewers: 2, skipped: 7, ..live });

@@ -175,17 +175,18 @@ impl Record {
         }
     }
 
-    fn json(&self) -> serde_json::Result<Vec<u8>> {
+    /// The message's bytes: ours as JSON, the view's as encoded already.
+    fn data(self) -> serde_json::Result<Vec<u8>> {
         match self {
-            Record::Session(r) => serde_json::to_vec(r),
-            Record::Setpoint(r) => serde_json::to_vec(r),
-            Record::Telemetry(r) => serde_json::to_vec(r),
-            Record::Action(r) => serde_json::to_vec(r),
-            Record::Log(r) => serde_json::to_vec(r),
-            Record::Link(r) => serde_json::to_vec(r),
-            Record::Plan(r) => serde_json::to_vec(r),
-            Record::Run(r) => serde_json::to_vec(r),
-            Record::View(m) => Ok(m.data.clone()),
+            Record::Session(r) => serde_json::to_vec(&r),
+            Record::Setpoint(r) => serde_json::to_vec(&r),
+            Record::Telemetry(r) => serde_json::to_vec(&r),
+            Record::Action(r) => serde_json::to_vec(&r),
+            Record::Log(r) => serde_json::to_vec(&r),
+            Record::Link(r) => serde_json::to_vec(&r),
+            Record::Plan(r) => serde_json::to_vec(&r),
+            Record::Run(r) => serde_json::to_vec(&r),
+            Record::View(m) => Ok(m.data),
         }
     }
 
@@ -346,77 +347,90 @@ impl Drop for Recorder {
     }
 }
 
+/// The file's end of the writer thread: its channels and sequence.
+struct Out<'a> {
+    writer: mcap::Writer<std::io::BufWriter<std::fs::File>>,
+    channels: BTreeMap<String, u16>,
+    sequence: u32,
+    counters: &'a Counters,
+}
+
+impl Out<'_> {
+    fn stopped(&self) -> bool {
+        self.counters.stopped.load(Ordering::Relaxed)
+    }
+
+    fn fail(&self, why: String) {
+        tracing::warn!(why, "recording stopped");
+        self.counters.stopped.store(true, Ordering::Relaxed);
+        *self.counters.failed.lock().unwrap_or_else(|p| p.into_inner()) = Some(why);
+    }
+
+    /// One record, on its channel (added on first use).
+    fn write(&mut self, log_time: u64, record: Record) {
+        if self.stopped() {
+            self.counters.dropped.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        let topic = record.topic();
+        let channel = match self.channels.get(topic) {
+            Some(&c) => c,
+            None => match schema::add_channel(&mut self.writer, &record) {
+                Ok(c) => {
+                    self.channels.insert(topic.to_string(), c);
+                    c
+                }
+                Err(e) => {
+                    self.fail(format!("cannot add channel {topic}: {e}"));
+                    return;
+                }
+            },
+        };
+        let Ok(data) = record.data() else { return };
+        self.sequence = self.sequence.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time,
+            publish_time: log_time,
+        };
+        if let Err(e) = self.writer.write_to_known_channel(&header, &data) {
+            self.fail(format!("cannot write: {e}"));
+            return;
+        }
+        self.counters.written.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Close the chunk of the rest, then write the view's messages as one of their own.
+    fn flush(&mut self, view: &mut Vec<(u64, Record)>) {
+        if self.stopped() {
+            return;
+        }
+        let mut result = self.writer.flush();
+        if result.is_ok() && !view.is_empty() {
+            for (log_time, record) in view.drain(..) {
+                self.write(log_time, record);
+            }
+            result = self.writer.flush();
+        }
+        if let Err(e) = result {
+            self.fail(format!("cannot flush: {e}"));
+        }
+    }
+}
+
 /// The writer thread: channels on first use, a chunk closed every second.
 /// The view's messages wait for the second's end and go into a chunk of
 /// their own after it: readers of the rest (`report`, `replay`) pass over
 /// those chunks by the chunk index without decompressing them.
 fn write_loop(
-    mut writer: mcap::Writer<std::io::BufWriter<std::fs::File>>,
+    writer: mcap::Writer<std::io::BufWriter<std::fs::File>>,
     rx: Receiver<(u64, Record)>,
     counters: &Counters,
 ) {
-    let mut channels: BTreeMap<String, u16> = BTreeMap::new();
-    let mut sequence = 0u32;
+    let mut out = Out { writer, channels: BTreeMap::new(), sequence: 0, counters };
     let mut last_flush = Instant::now();
     let mut view: Vec<(u64, Record)> = Vec::new();
-    let fail = |why: String| {
-        tracing::warn!(why, "recording stopped");
-        counters.stopped.store(true, Ordering::Relaxed);
-        *counters.failed.lock().unwrap_or_else(|p| p.into_inner()) = Some(why);
-    };
-    let mut write = |writer: &mut mcap::Writer<_>, log_time: u64, record: Record| {
-        if counters.stopped.load(Ordering::Relaxed) {
-            counters.dropped.fetch_add(1, Ordering::Relaxed);
-            return;
-        }
-        let topic = record.topic();
-        let channel = match channels.get(topic) {
-            Some(&c) => c,
-            None => match schema::add_channel(writer, &record) {
-                Ok(c) => {
-                    channels.insert(topic.to_string(), c);
-                    c
-                }
-                Err(e) => {
-                    fail(format!("cannot add channel {topic}: {e}"));
-                    return;
-                }
-            },
-        };
-        let data = match record {
-            // Encoded already: written as it is.
-            Record::View(m) => m.data,
-            r => match r.json() {
-                Ok(d) => d,
-                Err(_) => return,
-            },
-        };
-        sequence = sequence.wrapping_add(1);
-        let header = mcap::records::MessageHeader { channel_id: channel, sequence, log_time, publish_time: log_time };
-        if let Err(e) = writer.write_to_known_channel(&header, &data) {
-            fail(format!("cannot write: {e}"));
-            return;
-        }
-        counters.written.fetch_add(1, Ordering::Relaxed);
-    };
-    // Close the chunk of the rest, then write the view's messages as one of their own.
-    let flush = |writer: &mut mcap::Writer<_>,
-                 view: &mut Vec<(u64, Record)>,
-                 write: &mut dyn FnMut(&mut mcap::Writer<_>, u64, Record)| {
-        if counters.stopped.load(Ordering::Relaxed) {
-            return;
-        }
-        let mut result = writer.flush();
-        if result.is_ok() && !view.is_empty() {
-            for (log_time, record) in view.drain(..) {
-                write(writer, log_time, record);
-            }
-            result = writer.flush();
-        }
-        if let Err(e) = result {
-            fail(format!("cannot flush: {e}"));
-        }
-    };
     // The writer wakes on its own every few milliseconds and takes what has
     // queued: a blocking receive would have every record the console queues
     // wake this thread, two thousand times a second.
@@ -435,17 +449,17 @@ fn write_loop(
             if matches!(record, Record::View(_)) {
                 view.push((log_time, record));
             } else {
-                write(&mut writer, log_time, record);
+                out.write(log_time, record);
             }
         }
         if last_flush.elapsed() >= FLUSH_EVERY || !open {
             last_flush = Instant::now();
-            flush(&mut writer, &mut view, &mut write);
+            out.flush(&mut view);
         }
     }
-    if !counters.stopped.load(Ordering::Relaxed)
-        && let Err(e) = writer.finish()
+    if !out.stopped()
+        && let Err(e) = out.writer.finish()
     {
-        fail(format!("cannot close: {e}"));
+        out.fail(format!("cannot close: {e}"));
     }
 }

@@ -71,7 +71,8 @@ pub fn stream(
 ) -> Result<(u64, bool), ReadError> {
     let mut skipped = 0;
     let truncated = stream_raw(path, |topic, time, data| {
-        if !wanted(topic) {
+        // The view's messages are not records, nor skipped ones.
+        if !wanted(topic) || crate::viewer::topic::is_view(topic) {
             return;
         }
         match parse(topic, data) {

@@ -196,8 +196,7 @@ pub fn report(path: &Path) -> Result<Report, ReadError> {
 pub fn report_with_series(path: &Path) -> Result<(Report, Series), ReadError> {
     let mut r = Report { file: path.display().to_string(), ..Report::default() };
     let mut fold = Fold::default();
-    let view = |topic: &str| topic.starts_with(crate::viewer::topic::PREFIX);
-    let truncated = map_chunks(path, workers(), view, parse_chunk, |parsed| {
+    let truncated = map_chunks(path, workers(), crate::viewer::topic::is_view, parse_chunk, |parsed| {
         r.setpoints += parsed.setpoints;
         for (time, item) in parsed.records {
             fold.record(&mut r, time, item);

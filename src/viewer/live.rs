@@ -37,8 +37,6 @@ struct Counters {
     viewers: AtomicUsize,
     /// Samples not taken because the viewer's thread was behind.
     skipped: AtomicU64,
-    /// Messages built (and recorded, when recording).
-    built: AtomicU64,
     /// A viewer subscribed: every group goes out with the next sample.
     send_all: AtomicBool,
 }
@@ -50,7 +48,6 @@ pub struct ViewerView {
     pub address: Option<String>,
     pub viewers: usize,
     pub skipped: u64,
-    pub built: u64,
 }
 
 /// Counts viewers and asks for the whole scene when one subscribes. A viewer's
@@ -160,7 +157,6 @@ impl Viewer {
             address: self.address.map(|a| a.to_string()),
             viewers: c.viewers.load(Ordering::Relaxed),
             skipped: c.skipped.load(Ordering::Relaxed),
-            built: c.built.load(Ordering::Relaxed),
         }
     }
 
@@ -234,7 +230,8 @@ async fn serve(
                 .start()
                 .await;
             match started {
-                Ok(handle) => Some(handle),
+                // Port 0 asks for any free port: the one bound is the server's.
+                Ok(handle) => Some((SocketAddr::new(address.ip(), handle.port()), handle)),
                 Err(e) => {
                     let _ = ready.send(Err(StartError::Bind { address: address.to_string(), reason: e.to_string() }));
                     return;
@@ -242,8 +239,7 @@ async fn serve(
             }
         }
     };
-    let bound = server.as_ref().map(|s| SocketAddr::new(live.map_or([127, 0, 0, 1].into(), |a| a.ip()), s.port()));
-    let _ = ready.send(Ok(bound));
+    let _ = ready.send(Ok(server.as_ref().map(|(bound, _)| *bound)));
     let mut scene = Scene::new(profile);
     while let Some(sample) = rx.recv().await {
         if counters.send_all.swap(false, Ordering::Relaxed) {
@@ -251,13 +247,12 @@ async fn serve(
         }
         for message in scene.update(&sample) {
             publish(&channels, &message);
-            counters.built.fetch_add(1, Ordering::Relaxed);
             if let Some(r) = &recorder {
                 r.record_at(message.time_ns, Record::View(message));
             }
         }
     }
-    if let Some(server) = server {
+    if let Some((_, server)) = server {
         // A viewer that does not close in time is cut off.
         let _ = tokio::time::timeout(Duration::from_secs(1), server.stop().wait()).await;
     }

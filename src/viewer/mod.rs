@@ -28,6 +28,11 @@ pub mod topic {
     pub fn arm(arm: &str, group: &str) -> String {
         format!("{PREFIX}{arm}/{group}")
     }
+
+    /// A topic of the view's, which readers of the session pass over.
+    pub fn is_view(topic: &str) -> bool {
+        topic.starts_with(PREFIX)
+    }
 }
 
 /// The schema a view channel's messages follow.

@@ -414,6 +414,34 @@ fn landmarks(arm: &Arm, shape: &ArmShape) -> Vec<Vec3> {
     f.section_end.iter().map(|p| p.translation.vector).chain([f.tool.translation.vector]).collect()
 }
 
+/// Whether two sets of shapes give the same frames, to a micrometre at the tip.
+fn same_shapes(a: &[(ArmShape, Option<ArmShape>)], b: &[(ArmShape, Option<ArmShape>)]) -> bool {
+    let same = |x: &ArmShape, y: &ArmShape| (0..SECTIONS).all(|i| (x.uv(i) - y.uv(i)).abs().max() < CHANGED);
+    a.len() == b.len()
+        && a.iter().zip(b).all(|((ca, ma), (cb, mb))| {
+            same(ca, cb)
+                && match (ma, mb) {
+                    (Some(x), Some(y)) => same(x, y),
+                    (None, None) => true,
+                    _ => false,
+                }
+        })
+}
+
+/// Whether the targets and the planned point are where they were, to a micrometre.
+fn same_targets(a: &(Vec<Pose>, Option<Vec3>), b: &(Vec<Pose>, Option<Vec3>)) -> bool {
+    let near = |x: &Vec3, y: &Vec3| (x - y).norm() < 1e-3;
+    a.0.len() == b.0.len()
+        && a.0.iter().zip(&b.0).all(|(x, y)| {
+            near(&x.translation.vector, &y.translation.vector) && x.rotation.angle_to(&y.rotation) < CHANGED
+        })
+        && match (&a.1, &b.1) {
+            (Some(x), Some(y)) => near(x, y),
+            (None, None) => true,
+            _ => false,
+        }
+}
+
 /// An arm's drawing as sent: its shape and its landmarks (none: not drawn).
 type Drawn = Option<(ArmShape, Vec<Vec3>)>;
 
@@ -446,8 +474,8 @@ pub struct Scene {
     sent_clearance: Vec<Sent<Drawn>>,
     sent_plan: Sent<usize>,
     sent_trail: Sent<usize>,
-    sent_target: Sent<Vec<f64>>,
-    sent_frames: Sent<Vec<f64>>,
+    sent_target: Sent<(Vec<Pose>, Option<Vec3>)>,
+    sent_frames: Sent<Vec<(ArmShape, Option<ArmShape>)>>,
     plan_points: Vec<(usize, usize, Vec3)>,
     trail_points: usize,
     last_time: u64,
@@ -534,15 +562,7 @@ impl Scene {
                 }
             }
         }
-        let frame_key: Vec<f64> = shapes
-            .iter()
-            .flat_map(|(c, m)| (0..SECTIONS).flat_map(move |i| [c.uv(i), m.map_or(c.uv(i) * f64::NAN, |m| m.uv(i))]))
-            .flat_map(|uv| [uv.x, uv.y])
-            .collect();
-        let same_key = |a: &Vec<f64>, b: &Vec<f64>| {
-            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() < CHANGED || (x.is_nan() && y.is_nan()))
-        };
-        if self.sent_frames.due(frame_key, t, all, same_key) {
+        if self.sent_frames.due(shapes.clone(), t, all, |a, b| same_shapes(a, b)) {
             out.push(ViewMessage::encode(
                 topic::FRAMES.into(),
                 Kind::FrameTransforms,
@@ -552,8 +572,9 @@ impl Scene {
         }
         for (i, arm) in profile.arms.iter().enumerate() {
             let Some(&(commanded, measured)) = shapes.get(i) else { continue };
-            for (k, shape) in [Some(commanded), measured].into_iter().enumerate() {
-                let key = shape.map(|sh| (sh, landmarks(arm, &sh)));
+            let drawn = Some((commanded, landmarks(arm, &commanded)));
+            let keys = [drawn.clone(), measured.map(|sh| (sh, landmarks(arm, &sh)))];
+            for (k, (shape, key)) in [Some(commanded), measured].into_iter().zip(keys).enumerate() {
                 if !self.sent_arms[i][k].due(key, t, all, looks_same) {
                     continue;
                 }
@@ -565,8 +586,7 @@ impl Scene {
                 let topic = topic::arm(&arm.name, if measured { "measured" } else { "commanded" });
                 out.push(ViewMessage::encode(topic, Kind::SceneUpdate, t, &update));
             }
-            let key = Some((commanded, landmarks(arm, &commanded)));
-            if self.sent_clearance[i].due_every(key, t, all, CLEARANCE_EVERY, looks_same) {
+            if self.sent_clearance[i].due_every(drawn, t, all, CLEARANCE_EVERY, looks_same) {
                 let update = SceneUpdate {
                     deletions: Vec::new(),
                     entities: vec![clearance_entity(arm, &commanded, profile.clearance_margin, t)],
@@ -592,19 +612,9 @@ impl Scene {
         }
         let targets: Vec<Pose> =
             s.arms.iter().map(|a| Pose::from_parts(a.target.position.into(), a.target.rotation)).collect();
-        let target_key: Vec<f64> = targets
-            .iter()
-            .flat_map(|p| {
-                let (v, q) = (p.translation.vector, p.rotation);
-                [v.x * 1e-3, v.y * 1e-3, v.z * 1e-3, q.i, q.j, q.k, q.w]
-            })
-            .chain(s.planned.iter().flat_map(|(_, p)| [p.x * 1e-3, p.y * 1e-3, p.z * 1e-3]))
-            .collect();
-        if self.sent_target.due(target_key, t, all, same_key) {
-            let update = SceneUpdate {
-                deletions: Vec::new(),
-                entities: vec![target_entity(&targets, s.planned.map(|(_, p)| p), t)],
-            };
+        let planned = s.planned.map(|(_, p)| p);
+        if self.sent_target.due((targets.clone(), planned), t, all, same_targets) {
+            let update = SceneUpdate { deletions: Vec::new(), entities: vec![target_entity(&targets, planned, t)] };
             out.push(ViewMessage::encode(topic::TARGET.into(), Kind::SceneUpdate, t, &update));
         }
         out.push(ViewMessage::json(topic::PLOT.into(), Kind::Plot, t, &self.plot(s, &shapes)));

@@ -166,7 +166,7 @@ pub fn read_into(mut file: ChunkFile, index: &Arc<Mutex<Index>>, stop: &AtomicBo
                                 Ok(t) => Found::State(t.state.into_owned()),
                                 Err(_) => Found::Skipped,
                             },
-                            t if t.starts_with(crate::viewer::topic::PREFIX) => Found::View,
+                            t if crate::viewer::topic::is_view(t) => Found::View,
                             _ => parse(topic, data).map_or(Found::Skipped, Found::Light),
                         };
                         (*time, found)
