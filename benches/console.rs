@@ -24,8 +24,11 @@ fn apply(console: &mut Console, pack: &mut Pack, session: &mut ConsoleSession, e
         match e {
             Effect::Send(message) => {
                 let Some(frame) = session.frame(message) else { continue };
-                if let Some(Frame { message: Message::Ack { command, reply, .. }, .. }) = pack.handle(frame, None, t) {
-                    console.acknowledged(command, reply);
+                console.sent(&frame.message, frame.sequence);
+                if let Some(Frame { message: Message::Ack { sequence, command, reply }, .. }) =
+                    pack.handle(frame, None, t)
+                {
+                    console.acknowledged(sequence, command, reply);
                 }
             }
             Effect::Solve(job) => effects.extend(console.solved(job.run())),

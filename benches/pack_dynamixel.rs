@@ -286,7 +286,7 @@ async fn key_to_goal(baud: u32) {
     };
     // Arm as an operator would: again until the pack has checked its servos.
     let start_at = Instant::now();
-    while !handle.latest().console.armed {
+    while !handle.latest().console.armed() {
         assert!(start_at.elapsed() < Duration::from_secs(20), "the console never armed the pack");
         // Set zero (shift-z twice), as the pack asks before its first arm.
         press(KeyCode::Char('Z'), KeyModifiers::SHIFT);

@@ -79,7 +79,7 @@ fn stop_halts_every_motor_within_one_telemetry_period() {
     rig.bend(1);
     rig.run(0.2);
     assert_eq!(rig.act(Action::Stop), vec![Message::command(Command::QuickStop, 0)]);
-    assert!(!rig.console.armed);
+    assert!(!rig.console.armed());
     rig.run(0.001);
     assert_ne!(rig.measured().state, PackState::Armed, "the pack did not stop within 1 ms");
     // The console holds from now on: no setpoint enables motion.
@@ -92,7 +92,7 @@ fn stop_halts_every_motor_within_one_telemetry_period() {
 fn a_lost_link_disarms_and_refuses_motion() {
     let mut rig = Rig::armed();
     rig.console.lost();
-    assert!(!rig.console.armed);
+    assert!(!rig.console.armed());
     let before = rig.console.arms[0].target;
     rig.act(Action::JogXMinus);
     assert_eq!(rig.console.arms[0].target, before);
@@ -170,7 +170,7 @@ fn arming_onto_telemetry_outside_travel_is_refused_with_the_motor() {
     rig.console.telemetry(t);
     let sent = rig.act(Action::Arm);
     assert!(sent.is_empty(), "arming was sent: {sent:?}");
-    assert!(!rig.console.armed && rig.console.arming.is_none());
+    assert!(!rig.console.armed() && !rig.console.arming.is_arming());
     let (_, last) = rig.console.log.back().expect("a message");
     assert!(last.starts_with("cannot arm: motor 1 reports 2147483647 counts"), "{last}");
     assert!(last.contains("outside its travel of -40 to +40 mm"), "{last}");

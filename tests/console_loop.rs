@@ -30,7 +30,7 @@ async fn keys_reach_the_motors_and_a_lost_pack_disarms_the_console() {
     let mut live = Live::start(link, 1000.0, Some(&file));
     live.until("first telemetry", 2.0, |c| c.pack.is_some()).await;
     assert!(!live.char('A'));
-    live.until("arming", 2.0, |c| c.armed && c.pack.is_some_and(|t| t.state == PackState::Armed)).await;
+    live.until("arming", 2.0, |c| c.armed() && c.pack.is_some_and(|t| t.state == PackState::Armed)).await;
     let z = live.console().arms[0].target.position.z;
     for _ in 0..3 {
         live.key(KeyCode::PageDown, KeyModifiers::NONE);
@@ -50,7 +50,7 @@ async fn keys_reach_the_motors_and_a_lost_pack_disarms_the_console() {
     // The pack goes silent: the console disarms within its timeout and says so.
     let lost_at = Instant::now();
     drop(running);
-    live.until("link loss", 2.0, |c| c.link_lost && !c.armed).await;
+    live.until("link loss", 2.0, |c| c.link_lost && !c.armed()).await;
     let waited = lost_at.elapsed();
     assert!(waited >= TIMEOUT.mul_f64(0.9), "declared lost after only {waited:?}");
     live.key(KeyCode::PageDown, KeyModifiers::NONE);
@@ -113,16 +113,16 @@ async fn the_stop_key_in_the_prompt_stops_and_the_stop_is_recorded_at_once() {
     let mut live = Live::start(link, 1000.0, Some(&file));
     live.until("first telemetry", 2.0, |c| c.pack.is_some()).await;
     live.char('A');
-    live.until("armed", 2.0, |c| c.armed).await;
+    live.until("armed", 2.0, |c| c.armed()).await;
     live.char('p');
     // A space is text in the prompt (a path may hold one); escape, the other
     // stop key, cancels it and stops.
     live.char(' ');
     assert_eq!(live.console().prompt.as_deref(), Some(" "));
-    assert!(live.console().armed);
+    assert!(live.console().armed());
     live.key(KeyCode::Esc, KeyModifiers::NONE);
     let c = live.console();
-    assert!(!c.armed && c.prompt.is_none() && c.estop);
+    assert!(!c.armed() && c.prompt.is_none() && c.estop());
     // No frame has been drawn since: the message is in the recording already.
     let recorder = live.recorder.clone().expect("recording");
     let said = c.log.back().map(|(_, m)| m.clone()).unwrap_or_default();

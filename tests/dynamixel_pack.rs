@@ -115,11 +115,11 @@ async fn the_sample_removal_runs_on_dynamixel_servos_within_travel_and_speed() {
             c.log.iter().any(|(_, m)| m.contains("set zero (press shift-z twice), then arm"))
         })
         .await;
-    assert!(!s.live.console().armed);
+    assert!(!s.live.console().armed());
     zero(&mut s).await;
     let before = servo_positions(&s.bus);
     s.live.char('A');
-    s.live.until("armed", 5.0, |c| c.armed).await;
+    s.live.until("armed", 5.0, |c| c.armed()).await;
     // The torque goes on within a bus cycle of the pack's enable.
     let armed = Instant::now();
     while !(1..=20).all(|id| torque(&s.bus, id) == 1) {
@@ -209,7 +209,7 @@ async fn a_missing_servo_refuses_arming_and_is_named_until_it_answers() {
     assert!(!ready(&s));
     s.live.char('A');
     tokio::time::sleep(Duration::from_millis(300)).await;
-    assert!(!s.live.console().armed);
+    assert!(!s.live.console().armed());
     assert!((1..=19).all(|id| torque(&s.bus, id) == 0), "no torque while a servo is missing");
     // It answers again: clear fault, and it may arm.
     s.bus.with_servo(12, |sv| sv.restore());
@@ -219,7 +219,7 @@ async fn a_missing_servo_refuses_arming_and_is_named_until_it_answers() {
     until_ready(&s).await;
     zero(&mut s).await;
     s.live.char('A');
-    s.live.until("armed", 5.0, |c| c.armed).await;
+    s.live.until("armed", 5.0, |c| c.armed()).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -228,7 +228,7 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
     until_ready(&s).await;
     zero(&mut s).await;
     s.live.char('A');
-    s.live.until("armed", 5.0, |c| c.armed).await;
+    s.live.until("armed", 5.0, |c| c.armed()).await;
 
     // A servo that stops answering: bus, on that motor, within a cycle.
     s.bus.with_servo(7, |sv| sv.set_silent(true));
@@ -236,7 +236,7 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
         .until("motor 7 bus fault", 2.0, |c| c.pack.as_ref().is_some_and(|t| t.motors[6].errors & errors::BUS != 0))
         .await;
     s.live.until("the pack in fault", 2.0, |c| c.pack.as_ref().is_some_and(|t| t.state == PackState::Fault)).await;
-    assert!(!s.live.console().armed);
+    assert!(!s.live.console().armed());
     // The operator is told which motor, what it drives and why.
     let said = |c: &tendon::console::state::Console, text: &str| c.log.iter().any(|(_, m)| m.contains(text));
     s.live
@@ -252,7 +252,7 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
 
     // A corrupted status: bus as well.
     s.live.char('A');
-    s.live.until("armed again", 5.0, |c| c.armed).await;
+    s.live.until("armed again", 5.0, |c| c.armed()).await;
     s.bus.with_servo(3, |sv| sv.corrupt_next(1));
     s.live
         .until("motor 3 bus fault", 2.0, |c| c.pack.as_ref().is_some_and(|t| t.motors[2].errors & errors::BUS != 0))
@@ -266,7 +266,7 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
 
     // Overload: a jammed drum; the servo's own overload error, as over-current.
     s.live.char('A');
-    s.live.until("armed again", 5.0, |c| c.armed).await;
+    s.live.until("armed again", 5.0, |c| c.armed()).await;
     s.bus.with_servo(5, |sv| sv.inject_overload());
     s.live
         .until("motor 5 over-current", 10.0, |c| {
@@ -285,7 +285,7 @@ async fn each_servo_fault_shows_on_its_motor_and_clears_by_reboot() {
 
     // Overheating: the winding past its limit, as over-temperature.
     s.live.char('A');
-    s.live.until("armed again", 5.0, |c| c.armed).await;
+    s.live.until("armed again", 5.0, |c| c.armed()).await;
     s.bus.with_servo(9, |sv| sv.inject_overheating(200.0));
     s.live
         .until("motor 9 over-temperature", 30.0, |c| {

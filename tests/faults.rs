@@ -48,7 +48,7 @@ async fn a_link_lost_mid_cut_halts_disarms_and_nothing_moves_until_rearmed() {
     assert!(noticed < Duration::from_millis(400), "noticed after {noticed:?}");
     {
         let c = live.console();
-        assert!(!c.armed);
+        assert!(!c.armed());
         assert!(matches!(c.sequence.as_ref().map(|r| &r.state), Some(RunState::Paused { halted: Some(_) })));
         assert!(c.log.iter().any(|(_, m)| m.contains("link lost")), "{:?}", c.log);
     }
@@ -67,7 +67,7 @@ async fn a_link_lost_mid_cut_halts_disarms_and_nothing_moves_until_rearmed() {
         running.pack.lock().expect("pack").bus.axes.iter().map(|a| a.position()).collect()
     };
     let held = at(&running);
-    live.for_a_while(0.5, |c| assert!(!c.armed, "armed with no key pressed")).await;
+    live.for_a_while(0.5, |c| assert!(!c.armed(), "armed with no key pressed")).await;
     for (m, (now, before)) in at(&running).iter().zip(&held).enumerate() {
         // The encoder's noise is a count.
         assert!((now - before).abs() <= 1, "motor {} moved from {before} to {now}", m + 1);

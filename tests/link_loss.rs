@@ -81,7 +81,7 @@ async fn armed() -> (Live, OneWay) {
     let mut live = Live::start(Link::channel(console_end, &Key::unauthenticated()), 1000.0, None);
     live.until("telemetry", 5.0, |c| c.pack.is_some()).await;
     live.char('A');
-    live.until("armed", 5.0, |c| c.armed).await;
+    live.until("armed", 5.0, |c| c.armed()).await;
     (live, pack)
 }
 
@@ -99,7 +99,7 @@ async fn until_pack(pack: &OneWay, within: Duration, wanted: impl Fn(PackState) 
 async fn a_link_lost_on_the_way_back_stops_the_pack_by_its_quick_stop() {
     let (mut live, pack) = armed().await;
     pack.back.store(false, Ordering::Relaxed);
-    live.until("the link lost", 5.0, |c| c.link_lost && !c.armed).await;
+    live.until("the link lost", 5.0, |c| c.link_lost && !c.armed()).await;
     // The console's quick-stop reaches the pack: it stops, and is not armed.
     until_pack(&pack, Duration::from_secs(2), |s| s != PackState::Armed).await;
     live.quit().await;

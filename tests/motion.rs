@@ -44,13 +44,13 @@ fn after_a_fault_and_re_arming_nothing_moves_until_a_key() {
     rig.pack.inject(0, errors::OVER_CURRENT);
     rig.run(0.5);
     assert_eq!(rig.measured().state, PackState::Fault);
-    assert!(!rig.console.armed);
+    assert!(!rig.console.armed());
     rig.pack.remove_cause(0);
     rig.act(Action::ClearFault);
     rig.run(0.05);
     rig.act(Action::Arm);
     rig.run(0.05);
-    assert!(rig.console.armed, "{:?}", rig.console.log);
+    assert!(rig.console.armed(), "{:?}", rig.console.log);
     let at_arming = rig.measured().motors.map(|m| m.position);
     rig.wire.clear();
     rig.run(1.0);
@@ -77,7 +77,7 @@ fn a_pack_that_goes_idle_on_its_own_disarms_the_console_and_halts_a_run() {
     // The pack loses its enable: a disable the console never sent.
     rig.send(Message::command(Command::Disable, 0));
     rig.run(0.002);
-    assert!(!rig.console.armed);
+    assert!(!rig.console.armed());
     assert!(said(&rig, "DISARMED: the pack reports IDLE on its own"), "{:?}", rig.console.log);
     let halted = rig.console.sequence.as_ref().expect("loaded").clock;
     rig.wire.clear();
@@ -97,7 +97,7 @@ fn a_lost_command_is_sent_again_and_one_never_answered_is_a_fault_of_the_link() 
     // Sent again within the resend period: the pack arms, the console follows.
     rig.run(0.1);
     assert_eq!(rig.measured().state, PackState::Armed);
-    assert!(rig.console.armed, "{:?}", rig.console.log);
+    assert!(rig.console.armed(), "{:?}", rig.console.log);
 
     // A pack that never answers: the console gives up, disarmed, and says why.
     let mut rig = Rig::new();
@@ -105,7 +105,7 @@ fn a_lost_command_is_sent_again_and_one_never_answered_is_a_fault_of_the_link() 
     rig.drop_commands = true;
     rig.act(Action::Arm);
     rig.run(0.7);
-    assert!(!rig.console.armed && rig.console.arming.is_none());
+    assert!(!rig.console.armed() && !rig.console.arming.is_arming());
     assert!(said(&rig, "not armed: the pack still reports IDLE"), "{:?}", rig.console.log);
     rig.act(Action::Disarm);
     rig.run(0.7);
@@ -385,7 +385,7 @@ proptest::proptest! {
         let mut held: Option<[i32; 19]> = None;
         // Armed since the last motion key: the first enabled setpoint is held.
         let mut hold_next = false;
-        let mut was_armed = rig.console.armed;
+        let mut was_armed = rig.console.armed();
         for (event, pause_ms) in history {
             match event {
                 Event::Key(action) => {
@@ -407,7 +407,7 @@ proptest::proptest! {
             for tick in 0..pause_ms {
                 rig.run(0.001);
                 let Some(s) = rig.wire.last().copied() else { continue };
-                let armed = rig.console.armed;
+                let armed = rig.console.armed();
                 proptest::prop_assert!(!armed || rig.pack.state == PackState::Armed, "armed while the pack is {:?}", rig.pack.state);
                 if armed && !was_armed {
                     hold_next = true;

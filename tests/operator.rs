@@ -56,7 +56,7 @@ fn a_stop_latches_an_e_stop_that_only_its_reset_clears_and_nothing_resumes() {
     let sent = rig.act(Action::Stop);
     assert_eq!(commands(&sent), [Command::QuickStop]);
     rig.run(0.5);
-    assert!(rig.console.estop && !rig.console.armed);
+    assert!(rig.console.estop() && !rig.console.armed());
     let small = screen(&mut rig, 80, 24);
     assert!(small[0].starts_with("[! E-STOP]"), "{}", small[0]);
     // Latched: arming and jogging are refused, saying how to reset.
@@ -67,10 +67,10 @@ fn a_stop_latches_an_e_stop_that_only_its_reset_clears_and_nothing_resumes() {
     // The pack is idle and stays so: a clear fault or anything else does not unlatch it.
     rig.act(Action::ClearFault);
     rig.run(0.1);
-    assert!(rig.console.estop);
+    assert!(rig.console.estop());
     // The reset clears the latch and nothing else: still disarmed, nothing moves.
     assert!(rig.act(Action::ResetStop).is_empty(), "the reset sends nothing");
-    assert!(!rig.console.estop && !rig.console.armed);
+    assert!(!rig.console.estop() && !rig.console.armed());
     assert!(last(&rig).contains("E-STOP reset: the console stays disarmed"), "{}", last(&rig));
     assert!(screen(&mut rig, 80, 24)[0].starts_with("[- DISARMED]"));
     nothing_moves(&mut rig, 0.5);
@@ -78,7 +78,7 @@ fn a_stop_latches_an_e_stop_that_only_its_reset_clears_and_nothing_resumes() {
     // Armed again, it holds where the arm is: the old jog does not resume.
     rig.act(Action::Arm);
     rig.run(0.05);
-    assert!(rig.console.armed);
+    assert!(rig.console.armed());
     nothing_moves(&mut rig, 1.0);
 }
 
@@ -126,7 +126,7 @@ fn set_zero_asks_first_says_what_it_will_do_and_arming_after_it_moves_nothing() 
     // Arming now holds the motors where they are (their new zero).
     rig.act(Action::Arm);
     rig.run(0.05);
-    assert!(rig.console.armed);
+    assert!(rig.console.armed());
     nothing_moves(&mut rig, 1.0);
 }
 
@@ -172,7 +172,7 @@ fn below_the_smallest_size_only_stop_and_quit_act() {
         assert!(rig.act(action).is_empty(), "{action:?} acted on a screen too small to show it");
         assert!(last(&rig).contains("terminal is too small"), "{}", last(&rig));
     }
-    assert!(!rig.console.armed && rig.console.arming.is_none() && rig.console.prompt.is_none());
+    assert!(!rig.console.armed() && !rig.console.arming.is_arming() && rig.console.prompt.is_none());
     let tiny = screen(&mut rig, MIN_SIZE.0 - 1, MIN_SIZE.1);
     line_with(&tiny, "only stop (space) and quit (q) work");
     // Stop still stops.
@@ -182,7 +182,7 @@ fn below_the_smallest_size_only_stop_and_quit_act() {
     rig.act(Action::ResetStop);
     rig.act(Action::Arm);
     rig.run(0.05);
-    assert!(rig.console.armed);
+    assert!(rig.console.armed());
 }
 
 #[test]
@@ -234,10 +234,10 @@ fn every_key_gets_an_answer_and_old_answers_age_visibly() {
         assert!(rig.console.said > said, "{action:?} got no answer");
         rig.run(0.3);
         // Keep the robot where it can take the next key.
-        if rig.console.estop {
+        if rig.console.estop() {
             rig.act(Action::ResetStop);
         }
-        if !rig.console.armed {
+        if !rig.console.armed() {
             rig.act(Action::Arm);
             rig.run(0.05);
         }
@@ -291,9 +291,11 @@ fn a_step_says_it_steps_and_a_late_answer_to_a_resent_arm_is_not_a_refusal() {
     assert!(last(&rig).starts_with("stepping to the next waypoint"), "{}", last(&rig));
     // A copy of the enable sent again and answered after the first answer.
     let said = rig.console.log.len();
-    rig.console.acknowledged(0x01, Reply::NotInThisState);
+    // (Its frame's number: the enable's first copy was the rig's frame 2 or so;
+    // any number the console's enable did not go out with is no answer to it.)
+    rig.console.acknowledged(1, 0x01, Reply::NotInThisState);
     assert_eq!(rig.console.log.len(), said, "{:?}", rig.console.log.back());
-    assert!(rig.console.armed);
+    assert!(rig.console.armed());
 }
 
 #[test]
@@ -360,7 +362,7 @@ fn the_key_that_says_no_to_a_question_does_nothing_else() {
     // Stop is never a "no": it stops.
     rig.console.act(Action::Quit);
     assert_eq!(commands(&rig.act(Action::Stop)), [Command::QuickStop]);
-    assert!(rig.console.estop && rig.console.confirm.is_none());
+    assert!(rig.console.estop() && rig.console.confirm.is_none());
 }
 
 #[test]
@@ -485,16 +487,16 @@ proptest::proptest! {
             match Action::ALL.get(index) {
                 Some(Action::Quit) => continue,
                 Some(&action) => {
-                    let (small, armed) = (rig.console.too_small, rig.console.armed || rig.console.arming.is_some());
+                    let (small, armed) = (rig.console.too_small, rig.console.armed() || rig.console.arming.is_arming());
                     rig.act(action);
                     if small && !armed {
-                        proptest::prop_assert!(rig.console.arming.is_none() && !rig.console.armed);
+                        proptest::prop_assert!(!rig.console.arming.is_arming() && !rig.console.armed());
                     }
                 }
                 None if index == Action::ALL.len() => rig.console.resize(MIN_SIZE.0 - 10, MIN_SIZE.1),
                 None => rig.console.resize(80, 24),
             }
-            let latched = rig.console.estop;
+            let latched = rig.console.estop();
             rig.wire.clear();
             rig.run(pause_ms as f64 * 0.001);
             if latched {

@@ -113,7 +113,7 @@ async fn the_report_tells_an_aborted_run_from_the_finished_one_after_it() {
     let mut live = Live::start(link, 1000.0, Some(&file));
     live.until("telemetry", 2.0, |c| c.pack.is_some()).await;
     live.char('A');
-    live.until("arming", 2.0, |c| c.armed).await;
+    live.until("arming", 2.0, |c| c.armed()).await;
     let cut = CutFile::new("two-runs");
     // The first run: into its cut, stopped there, then aborted.
     live.load(&cut.0).await;
@@ -134,7 +134,7 @@ async fn the_report_tells_an_aborted_run_from_the_finished_one_after_it() {
     // left the arm, run to its end.
     live.char('R');
     live.char('A');
-    live.until("arming again", 2.0, |c| c.armed).await;
+    live.until("arming again", 2.0, |c| c.armed()).await;
     live.load(&cut.0).await;
     live.char('r');
     live.until("the second run", 30.0, |c| run_at(c).is_some_and(|(_, s)| s == RunState::Finished)).await;

@@ -148,7 +148,7 @@ fn a_seek_lands_where_playing_through_does() {
     assert_eq!(jumped.commanded, through.commanded);
     assert_eq!(jumped.pack.map(|t| t.motors), through.pack.map(|t| t.motors));
     assert_eq!(jumped.log, through.log);
-    assert_eq!(jumped.armed, through.armed);
+    assert_eq!(jumped.armed(), through.armed());
     assert_eq!(jumped.replay.and_then(|r| r.run), through.replay.and_then(|r| r.run));
 }
 

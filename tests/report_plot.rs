@@ -167,7 +167,7 @@ async fn the_sample_removal_cut_is_drawn_as_its_square() {
     let mut live = Live::start(link, 1000.0, Some(&recording));
     live.until("telemetry", 2.0, |c| c.pack.is_some()).await;
     live.char('A');
-    live.until("arming", 2.0, |c| c.armed).await;
+    live.until("arming", 2.0, |c| c.armed()).await;
     live.load(&sequence).await;
     live.char('r');
     live.until("the sequence", 150.0, |c| c.sequence.as_ref().is_some_and(|r| r.state == RunState::Finished)).await;

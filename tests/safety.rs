@@ -87,7 +87,7 @@ fn re_arming_after_a_fault_does_not_restart_the_spindle() {
     rig.run(0.05);
     rig.act(Action::Arm);
     rig.run(0.05);
-    assert!(rig.console.armed);
+    assert!(rig.console.armed());
     rig.wire.clear();
     rig.run(0.2);
     let rpm = rig.wire.iter().map(|s| s.spindle_rpm).max().unwrap();
@@ -264,7 +264,7 @@ fn arming_is_not_completed_by_telemetry_older_than_the_enable() {
     // A telemetry frame the pack sent before it heard either command.
     rig.console.now += 0.001;
     rig.console.telemetry(stale);
-    assert!(!rig.console.armed, "armed on a frame sent before the stop was even received");
+    assert!(!rig.console.armed(), "armed on a frame sent before the stop was even received");
 }
 
 /// Finding 7: Jogs typed faster than they are solved wait their turn, but the arm

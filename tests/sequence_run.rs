@@ -118,7 +118,7 @@ fn a_stop_halts_the_run_and_resuming_needs_the_arm_where_the_plan_has_it() {
     // The stop is latched: arming waits for its reset.
     rig.act(Action::Arm);
     rig.run(0.05);
-    assert!(!rig.console.armed && rig.console.estop);
+    assert!(!rig.console.armed() && rig.console.estop());
     rig.act(Action::ResetStop);
     rig.act(Action::Arm);
     rig.run(0.05);

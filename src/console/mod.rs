@@ -4,6 +4,8 @@
 //! event loop follow.
 
 pub mod action;
+pub mod arming;
+pub mod commands;
 pub mod keymap;
 pub mod metronome;
 pub mod replay;

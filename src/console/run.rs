@@ -707,9 +707,14 @@ impl Controller {
 
     /// Send a message now; a failure is said and recorded, never dropped.
     async fn send(&mut self, message: Message) {
-        if let Err(e) = self.link.send(message).await {
-            tracing::warn!(error = %e, "command not sent");
-            self.console.say(format!("command not sent: {e}; check the link"));
+        match self.link.send(message.clone()).await {
+            // Its answer is matched by this number.
+            Ok(Some(sequence)) => self.console.sent(&message, sequence),
+            Ok(None) => {}
+            Err(e) => {
+                tracing::warn!(error = %e, "command not sent");
+                self.console.say(format!("command not sent: {e}; check the link"));
+            }
         }
     }
 
@@ -747,7 +752,7 @@ impl Controller {
     fn snapshot(&mut self) {
         self.explain_refusals();
         self.last_publish = Instant::now();
-        self.published = (self.console.said, self.console.armed, self.console.link_lost);
+        self.published = (self.console.said, self.console.armed(), self.console.link_lost);
         // Copied for the screen here, not at every tick: the error counts are
         // keyed by strings.
         self.console.link.stats.clone_from(&self.link.stats);
@@ -788,7 +793,7 @@ impl Controller {
                             r.record(Record::telemetry(frame.sequence, &t, &self.console.commanded));
                         }
                     }
-                    Message::Ack { command, reply, .. } => self.console.acknowledged(command, reply),
+                    Message::Ack { sequence, command, reply } => self.console.acknowledged(sequence, command, reply),
                     Message::Welcome { limits, .. } => self.welcome(limits),
                     _ => {}
                 },
@@ -853,7 +858,7 @@ impl Controller {
         let lively = busy || self.last_input.elapsed() < Duration::from_secs(1);
         let rate = if lively { SNAPSHOT_RATE } else { SNAPSHOT_RATE_STILL };
         // Something said, armed or disarmed, lost or back: shown at once.
-        let news = (self.console.said, self.console.armed, self.console.link_lost) != self.published;
+        let news = (self.console.said, self.console.armed(), self.console.link_lost) != self.published;
         if news || self.last_publish.elapsed().as_secs_f64() >= 1.0 / rate {
             self.record_run();
             self.snapshot();

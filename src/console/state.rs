@@ -10,6 +10,10 @@
 //! where the arm is measured to be.
 
 use super::action::Action;
+pub use super::arming::ARM_GRACE;
+use super::arming::{Arming, Ended, Event};
+use super::commands::Commands;
+pub use super::commands::{COMMAND_TIMEOUT, RESEND};
 use super::keymap::Keymap;
 use super::sequence::{OVERRIDES, RESUME_TOLERANCE, RunState, SequenceRun};
 use crate::cables::{CableLengths, shape_from_lengths, straight_lengths};
@@ -34,14 +38,8 @@ use std::time::Duration;
 pub const STEPS: [(f64, f64); 3] = [(0.1, 0.5), (1.0, 2.0), (5.0, 5.0)];
 /// Log lines kept.
 const LOG: usize = 200;
-/// After the enable command, the pack has this long to report ARMED, s.
-pub const ARM_GRACE: f64 = 0.5;
 /// A pack armed while the console is not is quick-stopped at most this often, s.
 const UNWANTED_STOP_EVERY: f64 = 1.0;
-/// A command not acknowledged is sent again this often, s ...
-pub const RESEND: f64 = 0.05;
-/// ... until this long has passed, which is a fault of the link, s.
-pub const COMMAND_TIMEOUT: f64 = 0.5;
 /// The measured shapes are fitted to the cables this often while anything
 /// moves, and this often while all is still, s.
 const FIT_PERIOD: f64 = 0.02;
@@ -212,15 +210,6 @@ pub struct Confirm {
     pub what: String,
 }
 
-/// A command sent and not yet acknowledged.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Awaiting {
-    command: Command,
-    argument: u16,
-    first: f64,
-    last: f64,
-}
-
 /// The gripper's cable moving between open and closed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct GripperMove {
@@ -237,10 +226,9 @@ pub struct Console {
     pub selected: usize,
     pub frame: JogFrame,
     pub step: usize,
-    /// Armed: the pack reports ARMED and the console has armed it.
-    pub armed: bool,
-    /// Since when (stream time) the console waits for the pack to report ARMED.
-    pub arming: Option<f64>,
+    /// Where the console is in arming the pack (`arming.rs`): it moves the
+    /// robot only while `Armed`, which it is only while the pack reports ARMED.
+    pub arming: Arming,
     pub link_lost: bool,
     pub pack: Option<Telemetry>,
     /// Each motor's current over about a second, for its warning.
@@ -280,9 +268,6 @@ pub struct Console {
     pub viewer: Option<crate::viewer::live::ViewerView>,
     /// A line that heads the screen (a replay says so).
     pub banner: Option<String>,
-    /// The operator stopped: latched until reset (`reset_stop`), and nothing
-    /// arms or moves while it is.
-    pub estop: bool,
     /// An irreversible action waiting for its second press.
     pub confirm: Option<Confirm>,
     /// The terminal is below `MIN_SIZE`: the screen shows nothing a key
@@ -304,9 +289,7 @@ pub struct Console {
     jobs: u64,
     intents: VecDeque<Intent>,
     /// Commands sent and not yet acknowledged, each sent again until it is.
-    awaiting: Vec<Awaiting>,
-    /// The enable has been acknowledged: telemetry after it may complete arming.
-    enable_acked: bool,
+    commands: Commands,
     /// When the console last quick-stopped a pack armed without it.
     unwanted_stop_at: f64,
     /// Commands due to be sent again (the stream sends them after the setpoint).
@@ -407,8 +390,7 @@ impl Console {
             selected: 0,
             frame: JogFrame::Robot,
             step: 1,
-            armed: false,
-            arming: None,
+            arming: Arming::Disarmed,
             link_lost: false,
             pack: None,
             current_rms: Default::default(),
@@ -433,7 +415,6 @@ impl Console {
             recorder: None,
             viewer: None,
             banner: None,
-            estop: false,
             confirm: None,
             too_small: false,
             answer: None,
@@ -445,8 +426,7 @@ impl Console {
             in_flight: None,
             jobs: 0,
             intents: VecDeque::new(),
-            awaiting: Vec::new(),
-            enable_acked: false,
+            commands: Commands::default(),
             unwanted_stop_at: f64::NEG_INFINITY,
             outgoing: Vec::new(),
             gripper_move: None,
@@ -531,12 +511,22 @@ impl Console {
 
     /// Whether the robot may move now: armed, and the pack says so too.
     fn may_move(&self) -> bool {
-        self.armed && !self.link_lost && self.pack.as_ref().is_some_and(|t| t.state == PackState::Armed)
+        self.arming.is_armed() && !self.link_lost && self.pack.as_ref().is_some_and(|t| t.state == PackState::Armed)
+    }
+
+    /// Armed: the pack reports ARMED and the console has armed it.
+    pub fn armed(&self) -> bool {
+        self.arming.is_armed()
+    }
+
+    /// The operator's stop is latched: nothing arms until it is reset.
+    pub fn estop(&self) -> bool {
+        self.arming.is_stopped()
     }
 
     /// Why the robot may not move now, if it may not.
     pub fn blocked(&self) -> Option<String> {
-        if self.estop {
+        if self.estop() {
             return Some(format!(
                 "E-STOP latched: reset it ({}) once it is safe, then arm ({})",
                 self.key(Action::ResetStop),
@@ -553,8 +543,8 @@ impl Console {
                 self.key(Action::ClearFault),
                 self.key(Action::Arm)
             )),
-            _ if self.arming.is_some() => Some("arming: waiting for the pack to report ARMED".into()),
-            _ if !self.armed => Some(format!("disarmed: arm the pack ({}) to move", self.key(Action::Arm))),
+            _ if self.arming.is_arming() => Some("arming: waiting for the pack to report ARMED".into()),
+            _ if !self.armed() => Some(format!("disarmed: arm the pack ({}) to move", self.key(Action::Arm))),
             Some(PackState::Armed) => None,
             Some(other) => Some(format!(
                 "the pack reports {}, not ARMED: arm again ({})",
@@ -567,9 +557,9 @@ impl Console {
 
     /// What the pack says, what the console wants, and why they differ, in one line.
     pub fn arming_line(&self) -> String {
-        let wants = if self.armed {
+        let wants = if self.armed() {
             "armed"
-        } else if self.arming.is_some() {
+        } else if self.arming.is_arming() {
             "arming"
         } else {
             "disarmed"
@@ -600,12 +590,63 @@ impl Console {
 impl Console {
     /// Send a command and wait for its acknowledgement (sent again until then).
     fn command(&mut self, command: Command, argument: u16) -> Message {
-        self.awaiting.retain(|a| a.command != command);
-        self.awaiting.push(Awaiting { command, argument, first: self.now, last: self.now });
-        if command == Command::Enable {
-            self.enable_acked = false;
+        self.commands.send(command, argument, self.now)
+    }
+
+    /// The sender framed `message` with `sequence`: an acknowledgement is
+    /// matched to the command it answers by that number.
+    pub fn sent(&mut self, message: &Message, sequence: u64) {
+        self.commands.framed(message, sequence);
+    }
+
+    /// Move the arming by `event` and do what its transition says: commands
+    /// into `outgoing` (a stop's queue emptied first), goals settled, a run
+    /// halted. The words are the caller's.
+    fn transit(&mut self, event: Event) -> super::arming::Does {
+        let (next, does) = self.arming.next(event);
+        self.arming = next;
+        if does.clear_commands {
+            self.commands.clear();
+            self.outgoing.clear();
         }
-        Message::command(command, argument)
+        if does.cancel_enable {
+            self.commands.cancel(Command::Enable);
+        }
+        if let Some(ended) = does.ended {
+            let why = match ended {
+                Ended::Stopped => "the operator pressed stop".to_string(),
+                Ended::Disarmed => "disarmed".into(),
+                Ended::Refused => "the pack refused to arm".into(),
+                Ended::ArmTimedOut => "the pack did not arm".into(),
+                Ended::PackLeft(state) => format!("the pack reports {} on its own", state_name(state)),
+                Ended::Link => "the link is lost".into(),
+                Ended::Guard => "the stream's guard tripped".into(),
+            };
+            self.halt(&why);
+            // Off, and it stays off until asked again: re-arming starts nothing.
+            self.spindle_on = false;
+        }
+        if does.settle {
+            self.settle();
+        }
+        if does.send_enable {
+            let m = self.command(Command::Enable, 0);
+            self.outgoing.push(m);
+        }
+        if does.send_disable {
+            let m = self.command(Command::Disable, 0);
+            self.outgoing.push(m);
+        }
+        if does.send_quick_stop {
+            let m = self.command(Command::QuickStop, 0);
+            self.outgoing.push(m);
+        }
+        does
+    }
+
+    /// What a transition sends, as effects of an action (sent at once).
+    fn sends(&mut self) -> Vec<Effect> {
+        self.outgoing.drain(..).map(Effect::Send).collect()
     }
 
     /// The one function that changes the state from an operator action.
@@ -644,34 +685,29 @@ impl Console {
         }
         match action {
             Action::Stop => {
-                self.halt("the operator pressed stop");
                 self.prompt = None;
                 self.help = false;
-                self.disarm();
-                self.spindle_on = false;
-                self.estop = true;
+                self.transit(Event::Stop);
                 self.say(format!(
                     "E-STOP: every motor quick-stopped, the console disarmed; it stays latched until you reset it \
                      ({}), and nothing moves until you arm again",
                     self.key(Action::ResetStop)
                 ));
-                return vec![Effect::Send(self.command(Command::QuickStop, 0))];
+                return self.sends();
             }
             Action::ResetStop => {
-                if self.estop {
-                    self.estop = false;
-                    self.settle();
+                if self.transit(Event::Reset).refused.is_some() {
+                    self.reply("no E-STOP is latched: nothing to reset");
+                } else {
                     self.say(format!(
                         "E-STOP reset: the console stays disarmed and nothing moves; arm ({}) to go on",
                         self.key(Action::Arm)
                     ));
-                } else {
-                    self.reply("no E-STOP is latched: nothing to reset");
                 }
             }
             Action::Quit => {
                 let run = self.started_run();
-                if (self.armed || self.arming.is_some() || run.is_some()) && !confirmed {
+                if (self.arming.wants_armed() || run.is_some()) && !confirmed {
                     let run = run.map_or(String::new(), |r| format!(", the run of {r} ends and cannot be resumed"));
                     self.ask(Action::Quit, format!("quit: the robot is quick-stopped and disarmed{run}"));
                     return Vec::new();
@@ -783,10 +819,9 @@ impl Console {
             }
             Action::Arm => return self.arm(),
             Action::Disarm => {
-                self.halt("disarmed");
-                self.disarm();
+                self.transit(Event::Disarm);
                 self.say("disarmed");
-                return vec![Effect::Send(self.command(Command::Disable, 0))];
+                return self.sends();
             }
             Action::ClearFault => match self.pack.as_ref().map(|t| t.state) {
                 Some(PackState::Fault) => {
@@ -797,7 +832,7 @@ impl Console {
                 None => self.reply("no fault to clear: no telemetry from the pack yet"),
             },
             Action::SetZero => {
-                if self.armed || self.arming.is_some() {
+                if self.arming.wants_armed() {
                     self.say(format!("refused: set zero needs the pack disarmed ({})", self.key(Action::Disarm)));
                 } else if !confirmed {
                     let what = self.zero_consequence();
@@ -815,8 +850,10 @@ impl Console {
     /// Quit now: the robot is stopped first.
     pub fn quit(&mut self) -> Vec<Effect> {
         self.halt("the console quit");
-        self.disarm();
-        vec![Effect::Send(self.command(Command::QuickStop, 0)), Effect::Quit]
+        self.transit(Event::Stop);
+        let mut effects = self.sends();
+        effects.push(Effect::Quit);
+        effects
     }
 
     /// The file of a run started and not ended (running, paused or halted).
@@ -934,7 +971,7 @@ impl Console {
 
     /// Arm the pack where the motors are, if they are where they may be.
     fn arm(&mut self) -> Vec<Effect> {
-        if self.estop {
+        if self.estop() {
             self.say(format!(
                 "cannot arm: the E-STOP is latched; reset it ({}) once it is safe, then arm",
                 self.key(Action::ResetStop)
@@ -945,7 +982,7 @@ impl Console {
             self.say("cannot arm: the link is lost");
             return Vec::new();
         }
-        if self.armed || self.arming.is_some() {
+        if self.arming.wants_armed() {
             // Arming again must not re-seat the stream on the measured
             // positions, which lag a moving arm: that would be a jump.
             self.say("already armed");
@@ -981,10 +1018,9 @@ impl Console {
         // Arm where the motors are: nothing is commanded anywhere else until
         // the operator asks.
         self.refresh_measured();
-        self.settle();
-        self.arming = Some(self.now);
+        self.transit(Event::Arm { now: self.now });
         self.say("arming: waiting for the pack to report ARMED");
-        vec![Effect::Send(self.command(Command::Enable, 0))]
+        self.sends()
     }
 
     /// A motor the pack reports outside its travel, which arming would command
@@ -1007,16 +1043,6 @@ impl Console {
             }
         }
         None
-    }
-
-    /// The console no longer commands motion: moves, jobs and waiting jogs are
-    /// dropped, and the goals are where the arms are.
-    fn disarm(&mut self) {
-        self.armed = false;
-        self.arming = None;
-        // Off, and it stays off until asked again: re-arming starts nothing.
-        self.spindle_on = false;
-        self.settle();
     }
 
     /// Goals where the arms are measured, nothing moving, nothing waiting.
@@ -1530,42 +1556,46 @@ impl Console {
         self.current_rms.update(&t);
         if t.state == PackState::Fault && was != Some(PackState::Fault) {
             self.halt("the pack reports a fault");
-            self.disarm();
+            self.transit(Event::Pack { state: t.state });
             let key = self.key(Action::ClearFault);
             self.say(format!(
                 "the pack reports a fault: {}; clear it ({key}) once the cause is gone",
                 faulted_motors(&self.profile, &t)
             ));
-        } else if self.arming.is_some() && self.enable_acked && t.state == PackState::Armed {
-            self.arming = None;
-            self.armed = true;
-            // The pack holds where the motors were when it enabled them.
-            self.settle();
-            self.say("armed: nothing moves until you jog, home or run");
-        } else if self.armed && t.state != PackState::Armed {
-            let why = format!("the pack reports {} on its own", state_name(t.state));
-            self.halt(&why);
-            self.disarm();
-            let key = self.key(Action::Arm);
-            self.say(format!("DISARMED: {why}; the console has disarmed too; arm again ({key}) when ready"));
+        } else {
+            if t.state == PackState::Armed && matches!(self.arming, Arming::Enabling { accepted: true, .. }) {
+                // The goals at arming are fitted to this very telemetry's counts.
+                self.refresh_measured();
+            }
+            let does = self.transit(Event::Pack { state: t.state });
+            if does.armed {
+                self.say("armed: nothing moves until you jog, home or run");
+            } else if let Some(Ended::PackLeft(state)) = does.ended {
+                let key = self.key(Action::Arm);
+                self.say(format!(
+                    "DISARMED: the pack reports {} on its own; the console has disarmed too; arm again ({key}) \
+                     when ready",
+                    state_name(state)
+                ));
+            }
         }
         // The pack armed while the console is not (an enable whose
-        // acknowledgement came too late, a disarm of the console's own): the
-        // console brings it down. Not in a replay, which sends nothing.
-        if !self.armed
-            && self.arming.is_none()
-            && t.state == PackState::Armed
+        // acknowledgement came too late, a copy of an enable that met a
+        // stop, a disarm of the console's own): the console brings it down.
+        // Not in a replay, which sends nothing.
+        if self.arming.unwanted(t.state)
             && self.banner.is_none()
             && self.now - self.unwanted_stop_at >= UNWANTED_STOP_EVERY
             // Telemetry sent before the pack took the console's own stop.
-            && !self.awaiting.iter().any(|a| matches!(a.command, Command::QuickStop | Command::Disable))
+            && !self.commands.awaits(Command::QuickStop)
+            && !self.commands.awaits(Command::Disable)
         {
             self.unwanted_stop_at = self.now;
             self.say("the pack reports ARMED but the console is not armed: quick-stopping the pack");
             let stop = self.command(Command::QuickStop, 0);
             self.outgoing.push(stop);
         }
-        if !self.armed && self.arming.is_none() {
+        if self.arming == Arming::Disarmed || self.arming == Arming::Stopped {
             for (p, m) in self.position.iter_mut().zip(&t.motors) {
                 *p = f64::from(m.position);
             }
@@ -1581,7 +1611,7 @@ impl Console {
     /// also its goal.
     pub fn refresh_measured(&mut self) {
         self.last_fit = self.now;
-        let still = !self.armed && self.arming.is_none();
+        let still = matches!(self.arming, Arming::Disarmed | Arming::Stopped);
         for i in 0..self.arms.len() {
             let Some(lengths) = self.measured_lengths(i) else { continue };
             let arm = &self.profile.arms[i];
@@ -1666,21 +1696,20 @@ impl Console {
         self.lengths_from_counts(i, |m| t.motors[m].position)
     }
 
-    /// The pack's answer to a command: the wait for it ends; refusals are told
-    /// to the operator.
-    pub fn acknowledged(&mut self, code: u8, reply: Reply) {
-        let command = crate::link::protocol::command(code);
-        if let Some(c) = command {
-            if !self.awaiting.iter().any(|a| a.command == c) {
-                // The answer to a copy sent again: the first answer was taken.
-                // (An arm accepted, then refused when its copy met the pack
-                // armed or faulted, was "armed" and "refused" at once.)
-                return;
-            }
-            self.awaiting.retain(|a| a.command != c);
-        }
-        if command == Some(Command::Enable) && reply == Reply::Accepted {
-            self.enable_acked = true;
+    /// The pack's answer to the command frame `sequence` (which carried
+    /// `code`): the wait for that command ends; refusals are told to the
+    /// operator. An answer to nothing waited for is dropped: a copy sent again
+    /// whose first answer was taken (an arm accepted, then refused when its
+    /// copy met the pack armed or faulted, was "armed" and "refused" at once),
+    /// or an old command replaced or cancelled by a stop since.
+    pub fn acknowledged(&mut self, sequence: u64, code: u8, reply: Reply) {
+        let Some(answered) = self.commands.answer(sequence, code) else {
+            tracing::debug!(sequence, code, ?reply, "an answer to no command waited for");
+            return;
+        };
+        let command = Some(answered.command);
+        if answered.command == Command::Enable {
+            self.transit(Event::EnableAnswered { accepted: reply == Reply::Accepted });
         }
         let name = command.map_or("an unknown command", command_name);
         let why = match reply {
@@ -1706,15 +1735,12 @@ impl Console {
                  straighten the arms, set zero (press shift-z twice), then arm"
             }
         };
-        if command == Some(Command::Enable) {
-            self.disarm();
-        }
         self.say(format!("the pack refused {name}: {why}"));
     }
 
     pub fn lost(&mut self) {
         self.halt("the link is lost");
-        self.awaiting.clear();
+        self.commands.clear();
         if !self.link_lost {
             self.say(
                 "link lost: the console has disarmed, sent a quick-stop and stopped feeding the pack's watchdog, \
@@ -1724,7 +1750,7 @@ impl Console {
             self.outgoing.push(Message::command(Command::QuickStop, 0));
         }
         self.link_lost = true;
-        self.disarm();
+        self.transit(Event::LinkFault);
     }
 
     /// Commands due to be sent again, for the stream to send after its setpoint.
@@ -1734,33 +1760,24 @@ impl Console {
 
     /// Time-outs of arming and of commands, and commands sent again.
     fn expire(&mut self) {
-        if let Some(since) = self.arming
-            && self.now - since > ARM_GRACE
-        {
+        if self.transit(Event::Tick { now: self.now }).ended == Some(Ended::ArmTimedOut) {
             let state = self.pack.as_ref().map_or("nothing", |t| state_name(t.state));
-            self.disarm();
             self.say(format!(
                 "not armed: the pack still reports {state} {ARM_GRACE} s after the enable; check its power and the \
                  link, then arm again ({})",
                 self.key(Action::Arm)
             ));
         }
-        if let Some(late) = self.awaiting.iter().position(|a| self.now - a.first > COMMAND_TIMEOUT) {
-            let a = self.awaiting.remove(late);
-            let armed = self.armed || self.arming.is_some();
-            self.disarm();
+        if let Some(late) = self.commands.expired(self.now) {
+            let armed = self.arming.wants_armed();
+            self.transit(Event::LinkFault);
             self.say(format!(
                 "the pack did not acknowledge {} in {COMMAND_TIMEOUT} s: frames are being lost; {}check the link",
-                command_name(a.command),
+                command_name(late),
                 if armed { "the console has disarmed; " } else { "" }
             ));
         }
-        for a in &mut self.awaiting {
-            if self.now - a.last >= RESEND {
-                a.last = self.now;
-                self.outgoing.push(Message::command(a.command, a.argument));
-            }
-        }
+        self.commands.due(self.now, &mut self.outgoing);
     }
 
     /// Advance every arm's moves and the gripper's to the stream's time.
@@ -1838,15 +1855,13 @@ impl Console {
             if let Some((id, step)) = tripped {
                 self.commanded = before;
                 self.halt("the stream's speed guard tripped");
-                self.disarm();
+                self.transit(Event::Guard);
                 self.say(format!(
                     "STOPPED by the stream's speed guard: motor {id} was to move {step:.0} counts in {:.1} ms, more \
                      than its speed limit allows; the console has disarmed; report this as a defect",
                     dt * 1e3
                 ));
                 self.was_moving = false;
-                let stop = self.command(Command::QuickStop, 0);
-                self.outgoing.push(stop);
                 return self.hold_setpoint();
             }
         }

@@ -278,7 +278,7 @@ fn folded_title(console: &Console, name: &str, boxed: bool) -> String {
 }
 
 fn pack_state(console: &Console) -> (&'static str, &'static str) {
-    if console.estop {
+    if console.estop() {
         return ("E-STOP", "!");
     }
     if console.link_lost {
@@ -288,8 +288,8 @@ fn pack_state(console: &Console) -> (&'static str, &'static str) {
         None => ("NO TELEMETRY", "?"),
         Some(PackState::Fault) => ("FAULT", "!"),
         Some(PackState::Stopping) => ("STOPPING", "!"),
-        Some(_) if console.arming.is_some() => ("ARMING", "~"),
-        Some(PackState::Armed) if console.armed => ("ARMED", "*"),
+        Some(_) if console.arming.is_arming() => ("ARMING", "~"),
+        Some(PackState::Armed) if console.armed() => ("ARMED", "*"),
         Some(PackState::Armed) => ("ARMED (pack)", "*"),
         Some(PackState::Idle) => ("DISARMED", "-"),
     }

@@ -110,7 +110,7 @@ impl ViewSample {
             commanded: console.commanded,
             measured: console.pack.as_ref().map(|t| std::array::from_fn(|m| t.motors[m].position)),
             pack_state: console.pack.as_ref().map(|t| format!("{:?}", t.state)),
-            armed: console.armed,
+            armed: console.armed(),
             spindle_rpm: console.spindle_rpm,
             spindle_measured_rpm: console.pack.as_ref().map(|t| f64::from(t.spindle_rpm)),
             round_trip_ms: stats.round_trip_mean.map(|s| s * 1e3),

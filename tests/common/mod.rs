@@ -42,9 +42,11 @@ impl Rig {
             return;
         }
         let Some(frame) = self.session.frame(message) else { return };
-        if let Some(Frame { message: Message::Ack { command, reply, .. }, .. }) = self.pack.handle(frame, None, self.t)
+        self.console.sent(&frame.message, frame.sequence);
+        if let Some(Frame { message: Message::Ack { sequence, command, reply }, .. }) =
+            self.pack.handle(frame, None, self.t)
         {
-            self.console.acknowledged(command, reply);
+            self.console.acknowledged(sequence, command, reply);
         }
     }
 

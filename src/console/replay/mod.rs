@@ -8,6 +8,7 @@
 pub mod index;
 pub mod keys;
 
+use super::arming::Arming;
 use super::keymap::Keymap;
 use super::state::Console;
 use super::view::{Theme, draw};
@@ -414,15 +415,20 @@ impl Replay {
                 for (c, &p) in console.commanded.iter_mut().zip(&s.positions) {
                     *c = p;
                 }
-                console.armed = s.motion_enabled;
+                // What the console was doing, as its setpoints say.
+                if s.motion_enabled {
+                    console.arming = Arming::Armed;
+                } else if console.arming.is_armed() {
+                    console.arming = Arming::Disarmed;
+                }
             }
             Record::Telemetry(t) => quietly(console, |c| c.telemetry(telemetry(t))),
             Record::Log(l) => {
                 // The latch is the console's own: the messages tell when it was set and reset.
                 if l.text.starts_with("E-STOP reset") {
-                    console.estop = false;
+                    console.arming = Arming::Disarmed;
                 } else if l.text.starts_with("E-STOP:") {
-                    console.estop = true;
+                    console.arming = Arming::Stopped;
                 }
                 console.say(l.text.clone())
             }

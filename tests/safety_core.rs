@@ -1,0 +1,163 @@
+//! Issue 22's findings on arming and commands, each as it was seen: a stop that
+//! did not cancel a pending enable, and answers matched by command code.
+//! The console is wired to the mock pack through a link this file controls
+//! frame by frame, so that a frame can be lost or held back.
+
+use std::collections::VecDeque;
+use tendon::console::action::Action;
+use tendon::console::state::{COMMAND_TIMEOUT, Console, Effect, RESEND};
+use tendon::link::protocol::{Frame, Message, PackState, Reply};
+use tendon::link::session::ConsoleSession;
+use tendon::pack::{Pack, PackConfig};
+use tendon::profile::Profile;
+
+/// A console and a mock pack at 1 kHz, with a link whose commands to the pack
+/// can be lost and whose answers back can be held.
+struct Bench {
+    console: Console,
+    pack: Pack,
+    session: ConsoleSession,
+    t: f64,
+    /// Command frames to the pack are lost while set.
+    lose_commands: bool,
+    /// Answers from the pack are held here while set, in order.
+    hold_answers: bool,
+    held: VecDeque<Frame>,
+    /// The pack's state at every millisecond.
+    states: Vec<PackState>,
+}
+
+impl Bench {
+    fn new() -> Bench {
+        let profile = Profile::builtin().expect("the built-in profile is valid");
+        let mut pack = Pack::new(PackConfig::from_profile(&profile));
+        let mut session = ConsoleSession::default();
+        assert!(pack.welcome(&mut session, None, 0.0));
+        let mut bench = Bench {
+            console: Console::new(profile),
+            pack,
+            session,
+            t: 0.0,
+            lose_commands: false,
+            hold_answers: false,
+            held: VecDeque::new(),
+            states: Vec::new(),
+        };
+        bench.run(0.01);
+        bench
+    }
+
+    fn send(&mut self, message: Message) {
+        let Some(frame) = self.session.frame(message) else { return };
+        self.console.sent(&frame.message, frame.sequence);
+        if self.lose_commands && matches!(frame.message, Message::Command { .. }) {
+            return;
+        }
+        if let Some(answer) = self.pack.handle(frame, None, self.t) {
+            if self.hold_answers {
+                self.held.push_back(answer);
+            } else {
+                self.deliver(answer);
+            }
+        }
+    }
+
+    fn deliver(&mut self, frame: Frame) {
+        if let Message::Ack { sequence, command, reply } = frame.message {
+            self.console.acknowledged(sequence, command, reply);
+        }
+    }
+
+    fn act(&mut self, action: Action) {
+        for e in self.console.act(action) {
+            if let Effect::Send(m) = e {
+                self.send(m);
+            }
+        }
+    }
+
+    fn run(&mut self, seconds: f64) {
+        let end = self.t + seconds;
+        while self.t < end - 1e-9 {
+            self.t += 0.001;
+            let s = self.console.setpoint(0.001);
+            self.send(Message::Setpoint(s));
+            for m in self.console.take_outgoing() {
+                self.send(m);
+            }
+            self.pack.step(self.t);
+            if let Message::Telemetry(t) = self.pack.telemetry().message {
+                self.console.telemetry(*t);
+            }
+            self.states.push(self.pack.state);
+        }
+    }
+
+    fn said(&self) -> Vec<String> {
+        self.console.log.iter().map(|(_, m)| m.clone()).collect()
+    }
+}
+
+/// Finding 1: shift-a, then the stop before the enable is answered (its
+/// frame lost): the console went on sending the enable every 50 ms for 0.5 s,
+/// each copy arriving after the quick-stop, and the pack armed while the
+/// screen said E-STOP.
+#[test]
+fn a_stop_cancels_an_enable_not_yet_answered() {
+    let mut b = Bench::new();
+    b.lose_commands = true;
+    b.act(Action::Arm);
+    b.run(RESEND * 0.5);
+    assert!(b.console.arming.is_arming(), "the enable is out, unanswered");
+    // The link comes back, and the operator stops.
+    b.lose_commands = false;
+    b.act(Action::Stop);
+    b.states.clear();
+    b.run(2.0 * COMMAND_TIMEOUT);
+    let armed = b.states.iter().filter(|&&s| s == PackState::Armed).count();
+    assert_eq!(armed, 0, "the pack was ARMED for {armed} ms after the stop; said: {:?}", b.said());
+    assert!(b.console.estop() && !b.console.armed());
+}
+
+/// Finding 2: an answer to an old enable completed a new one, and the new
+/// one's refusal was dropped as "a copy".
+#[test]
+fn an_answer_completes_only_its_own_command() {
+    let mut b = Bench::new();
+    // The first enable's answer is held back on the link ...
+    b.hold_answers = true;
+    b.act(Action::Arm);
+    let old = b.held.pop_front().expect("the pack answered the enable");
+    assert!(matches!(old.message, Message::Ack { reply: Reply::Accepted, .. }));
+    // ... while the operator disarms (the pack goes idle) and a motor faults.
+    b.held.clear();
+    b.hold_answers = false;
+    b.act(Action::Disarm);
+    b.run(0.01);
+    b.pack.inject(0, tendon::link::protocol::errors::ENCODER);
+    b.run(0.2);
+    assert_eq!(b.pack.state, PackState::Fault);
+    // Arm again: the pack refuses (it is in fault) ...
+    b.hold_answers = true;
+    let said = b.console.log.len();
+    // (the console refuses to arm a faulted pack itself; the pack's own
+    // refusal is what is tested, so the console is told it is idle)
+    let mut idle = b.pack.telemetry();
+    if let Message::Telemetry(t) = &mut idle.message {
+        t.state = PackState::Idle;
+        b.console.telemetry(**t);
+    }
+    b.act(Action::Arm);
+    let refusal = b.held.pop_front().expect("the pack answered the second enable");
+    assert!(matches!(refusal.message, Message::Ack { reply: Reply::NotInThisState, .. }), "{refusal:?}");
+    // ... and the old enable's late acceptance arrives first.
+    b.deliver(old);
+    assert!(b.console.arming.is_arming(), "the old answer is no answer to the new enable");
+    b.deliver(refusal);
+    let new: Vec<String> = b.said().into_iter().skip(said).collect();
+    assert!(
+        new.iter().any(|m| m.starts_with("the pack refused arm")),
+        "the refusal of the new enable was dropped; said: {new:?}"
+    );
+    assert!(!b.console.arming.is_arming() && !b.console.armed());
+}
