@@ -37,6 +37,7 @@ fn frames() -> (Frame, Frame) {
             time_us: 123_456,
             last_setpoint: 1234,
             state: PackState::Armed,
+            flags: 0,
             spindle_rpm: 8990,
             refused: 0,
             motors: [report; MOTORS],

@@ -25,6 +25,7 @@ fn telemetry(time_us: u64) -> Telemetry {
         time_us,
         last_setpoint: 1,
         state: PackState::Armed,
+        flags: 0,
         spindle_rpm: 3000,
         refused: 0,
         motors: std::array::from_fn(report),

@@ -512,6 +512,7 @@ fn any_frame() -> impl Strategy<Value = Frame> {
                     time_us: 9,
                     last_setpoint,
                     state,
+                    flags: 0,
                     spindle_rpm: 100,
                     refused,
                     motors,

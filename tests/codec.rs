@@ -61,13 +61,22 @@ fn message() -> impl Strategy<Value = Message> {
         any::<u64>(),
         0..=SEQUENCE_MAX,
         prop::sample::select(vec![PackState::Idle, PackState::Armed, PackState::Stopping, PackState::Fault]),
+        any::<u8>(),
         any::<u16>(),
         any::<u32>(),
         prop::collection::vec(report, MOTORS),
     )
-        .prop_map(|(time_us, last_setpoint, state, spindle_rpm, refused, motors)| {
+        .prop_map(|(time_us, last_setpoint, state, flags, spindle_rpm, refused, motors)| {
             let motors: [MotorReport; MOTORS] = std::array::from_fn(|i| motors[i]);
-            Message::Telemetry(Box::new(Telemetry { time_us, last_setpoint, state, spindle_rpm, refused, motors }))
+            Message::Telemetry(Box::new(Telemetry {
+                time_us,
+                last_setpoint,
+                state,
+                flags,
+                spindle_rpm,
+                refused,
+                motors,
+            }))
         });
     let ack = (
         0..=SEQUENCE_MAX,
@@ -79,6 +88,7 @@ fn message() -> impl Strategy<Value = Message> {
             Reply::FaultCausePresent,
             Reply::ArgumentOutOfRange,
             Reply::NotZeroed,
+            Reply::StopLatched,
         ]),
     )
         .prop_map(|(sequence, command, reply)| Message::Ack { sequence, command, reply });
@@ -239,6 +249,7 @@ fn every_refusal_has_its_own_reason() {
             time_us: 0,
             last_setpoint: 0,
             state: PackState::Idle,
+            flags: 0,
             spindle_rpm: 0,
             refused: 0,
             motors: [MotorReport::default(); MOTORS],
@@ -249,7 +260,7 @@ fn every_refusal_has_its_own_reason() {
     assert_eq!(decode(&resign(telemetry, &signer, |r| r[20 + 24 + 12] = 5)), Err(FrameError::BadValue));
     let ack =
         Frame { session: 9, sequence: 2, message: Message::Ack { sequence: 1, command: 1, reply: Reply::Accepted } };
-    assert_eq!(decode(&resign(bytes(&ack, &signer), &signer, |r| r[20 + 9] = 6)), Err(FrameError::BadValue));
+    assert_eq!(decode(&resign(bytes(&ack, &signer), &signer, |r| r[20 + 9] = 7)), Err(FrameError::BadValue));
 }
 
 #[test]
@@ -309,6 +320,7 @@ fn the_longest_frame_fits_the_serial_limit() {
             time_us: 1,
             last_setpoint: 1,
             state: PackState::Armed,
+            flags: 0,
             spindle_rpm: 1,
             refused: 1,
             motors: [MotorReport { position: 1, velocity: 1, ..MotorReport::default() }; MOTORS],

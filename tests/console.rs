@@ -3,7 +3,7 @@
 //! refused steps leave the target; nothing moves while disarmed; stop stops.
 
 use tendon::console::action::Action;
-use tendon::link::protocol::{Command, Message, PackState};
+use tendon::link::protocol::{Command, ESTOP_LATCHED, MOTION_ENABLED, Message, PackState};
 use tendon::profile::Profile;
 
 mod common;
@@ -85,7 +85,9 @@ fn stop_halts_every_motor_within_one_telemetry_period() {
     // The console holds from now on: no setpoint enables motion.
     rig.wire.clear();
     rig.run(0.2);
-    assert!(rig.wire.iter().all(|s| s.flags == 0), "a setpoint enabled motion after the stop");
+    assert!(rig.wire.iter().all(|s| s.flags & MOTION_ENABLED == 0), "a setpoint enabled motion after the stop");
+    // Each tells the pack that the console's E-STOP is latched (docs/protocol.md, E-STOP).
+    assert!(rig.wire.iter().all(|s| s.flags == ESTOP_LATCHED));
 }
 
 #[test]

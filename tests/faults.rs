@@ -149,7 +149,7 @@ async fn hostile(socket: UdpSocket, profile: Profile, seconds: f64) -> (u64, u64
                         m.position = (next(&mut rng) % 200) as i32 - 100;
                     },
                 }
-                let t = Telemetry { time_us: 0, last_setpoint: 0, state: PackState::Armed, spindle_rpm: u16::MAX, refused: u32::MAX, motors };
+                let t = Telemetry { time_us: 0, last_setpoint: 0, state: PackState::Armed, flags: 0, spindle_rpm: u16::MAX, refused: u32::MAX, motors };
                 out.clear();
                 encode(&session.frame(Message::Telemetry(Box::new(t))), &signer, &mut out);
                 let bytes: Vec<u8> = match kind {

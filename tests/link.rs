@@ -411,6 +411,7 @@ async fn serial_frames_split_across_reads_and_two_in_one_read_over_a_pty() {
                 time_us: 0,
                 last_setpoint: 0,
                 state: PackState::Idle,
+                flags: 0,
                 spindle_rpm: 0,
                 refused: 0,
                 motors,

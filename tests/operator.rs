@@ -69,7 +69,11 @@ fn a_stop_latches_an_e_stop_that_only_its_reset_clears_and_nothing_resumes() {
     rig.run(0.1);
     assert!(rig.console.estop());
     // The reset clears the latch and nothing else: still disarmed, nothing moves.
-    assert!(rig.act(Action::ResetStop).is_empty(), "the reset sends nothing");
+    // The reset sends nothing but the reset of the pack's own latch.
+    assert_eq!(
+        rig.act(Action::ResetStop),
+        vec![tendon::link::protocol::Message::command(tendon::link::protocol::Command::ResetStop, 0)]
+    );
     assert!(!rig.console.estop() && !rig.console.armed());
     assert!(last(&rig).contains("E-STOP reset: the console stays disarmed"), "{}", last(&rig));
     assert!(screen(&mut rig, 80, 24)[0].starts_with("[- DISARMED]"));

@@ -36,6 +36,9 @@ fn examples() -> Vec<(&'static str, Frame)> {
     positions[1] = -1000;
     positions[18] = 2048;
     let setpoint = Setpoint { time_us: 1_500_000, positions, spindle_rpm: 9000, flags: MOTION_ENABLED };
+    // A hold from a console whose E-STOP is latched: flag bit 1 alone.
+    let latched =
+        Setpoint { time_us: 1_700_000, positions, spindle_rpm: 0, flags: tendon::link::protocol::ESTOP_LATCHED };
     let mut motors =
         [MotorReport { state: MotorState::Enabled, temperature_decidegrees: 251, ..Default::default() }; MOTORS];
     motors[0] = MotorReport {
@@ -51,6 +54,7 @@ fn examples() -> Vec<(&'static str, Frame)> {
         time_us: 2_000_000,
         last_setpoint: 41,
         state: PackState::Armed,
+        flags: 0,
         spindle_rpm: 8950,
         refused: 3,
         motors,
@@ -74,11 +78,21 @@ fn examples() -> Vec<(&'static str, Frame)> {
                 message: Message::Ack { sequence: 43, command: Command::Enable as u8, reply: Reply::Accepted },
             },
         ),
+        ("estop-setpoint", Frame { session: SESSION, sequence: 45, message: Message::Setpoint(latched) }),
+        ("reset-stop", Frame { session: SESSION, sequence: 46, message: Message::command(Command::ResetStop, 0) }),
+        (
+            "refused-ack",
+            Frame {
+                session: SESSION,
+                sequence: 1002,
+                message: Message::Ack { sequence: 47, command: Command::Enable as u8, reply: Reply::StopLatched },
+            },
+        ),
     ]
 }
 
 /// The message table of docs/protocol.md: each example's type and payload bytes.
-const DOCUMENTED_TYPES: [(&str, u8, u64); 7] = [
+const DOCUMENTED_TYPES: [(&str, u8, u64); 10] = [
     ("setpoint", 0x01, 88),
     ("command", 0x02, 4),
     ("heartbeat", 0x03, 8),
@@ -86,6 +100,9 @@ const DOCUMENTED_TYPES: [(&str, u8, u64); 7] = [
     ("telemetry", 0x10, 328),
     ("ack", 0x11, 12),
     ("welcome", 0x12, 16),
+    ("estop-setpoint", 0x01, 88),
+    ("reset-stop", 0x02, 4),
+    ("refused-ack", 0x11, 12),
 ];
 
 fn hex(bytes: &[u8]) -> String {

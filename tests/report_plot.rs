@@ -257,6 +257,7 @@ fn hand_made(file: &Path) {
             time_us: k * 1000,
             last_setpoint: k,
             state: PackState::Armed,
+            flags: 0,
             spindle_rpm: 0,
             refused: 0,
             motors,

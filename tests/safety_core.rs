@@ -161,3 +161,38 @@ fn an_answer_completes_only_its_own_command() {
     );
     assert!(!b.console.arming.is_arming() && !b.console.armed());
 }
+
+/// Finding 1, the second half: the E-STOP latched in the console is known to
+/// the pack, so an enable that reaches the pack after the stop (from this
+/// console or another) is refused, and a console that restarts inherits it.
+#[test]
+fn the_pack_keeps_the_consoles_latch_and_a_restarted_console_inherits_it() {
+    let mut b = Bench::new();
+    b.act(Action::Stop);
+    b.run(0.01);
+    assert!(b.pack.estop, "the pack latched its E-STOP from the console's setpoints");
+    // An enable that reaches the pack after the stop: refused, result 6 (docs/protocol.md, E-STOP).
+    let frame = b.session.frame(Message::command(tendon::link::protocol::Command::Enable, 0)).expect("a session");
+    let answer = b.pack.handle(frame, None, b.t).expect("an answer");
+    assert!(matches!(answer.message, Message::Ack { reply: Reply::StopLatched, .. }), "{answer:?}");
+    b.run(0.05);
+    assert!(b.states.iter().all(|&s| s != PackState::Armed));
+    // The console restarts: a new console, the same pack, a new session.
+    let profile = (*b.console.profile).clone();
+    b.console = Console::new(profile);
+    b.session = ConsoleSession::default();
+    assert!(b.pack.welcome(&mut b.session, None, b.t));
+    b.run(0.01);
+    assert!(b.console.estop(), "the new console shows the pack's latch; said: {:?}", b.said());
+    assert!(b.said().iter().any(|m| m.starts_with("the pack's E-STOP is latched")), "{:?}", b.said());
+    b.act(Action::Arm);
+    b.run(0.05);
+    assert!(!b.console.armed() && b.states.iter().all(|&s| s != PackState::Armed), "armed while latched");
+    // Reset, then arm: the pack's latch goes with the console's.
+    b.act(Action::ResetStop);
+    b.run(0.3);
+    assert!(!b.pack.estop && !b.console.estop(), "said: {:?}", b.said());
+    b.act(Action::Arm);
+    b.run(0.05);
+    assert!(b.console.armed(), "said: {:?}", b.said());
+}

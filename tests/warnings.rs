@@ -357,6 +357,7 @@ mod readings {
             time_us: 1,
             last_setpoint: 0,
             state: PackState::Armed,
+            flags: 0,
             spindle_rpm: 0,
             refused: 0,
             motors: std::array::from_fn(|m| MotorReport {

@@ -28,6 +28,7 @@ pub fn records(k: u64) -> (Record, Record) {
         time_us: k * 1000,
         last_setpoint: k,
         state: PackState::Armed,
+        flags: 0,
         spindle_rpm: 7990,
         refused: 0,
         motors,

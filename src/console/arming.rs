@@ -55,6 +55,9 @@ pub enum Event {
     },
     /// The console's own guard at the wire found a setpoint outside the limits.
     Guard,
+    /// The pack reports its E-STOP latched (by this console before it
+    /// restarted, or in an earlier session) while the console's is not.
+    PackLatched,
 }
 
 /// Why a transition ends motion, for the words.
@@ -74,6 +77,8 @@ pub enum Ended {
     Link,
     /// The console's guard at the wire tripped.
     Guard,
+    /// The pack's E-STOP is latched: the console's is now too.
+    PackLatched,
 }
 
 /// What a refused event was refused for.
@@ -98,6 +103,8 @@ pub struct Does {
     pub send_enable: bool,
     pub send_disable: bool,
     pub send_quick_stop: bool,
+    /// The pack's E-STOP latch is reset too.
+    pub send_reset: bool,
     /// Moves, jobs and waiting jogs dropped; goals where the arms are.
     pub settle: bool,
     /// Motion ended, and why (a run is halted, the spindle stopped).
@@ -144,7 +151,7 @@ impl Arming {
                     ..Does::default()
                 },
             ),
-            (Stopped, E::Reset) => (Disarmed, Does { settle: true, ..Does::default() }),
+            (Stopped, E::Reset) => (Disarmed, Does { settle: true, send_reset: true, ..Does::default() }),
             (s, E::Reset) => (s, Does { refused: Some(Refusal::NothingToReset), ..Does::default() }),
             (Stopped, E::Arm { .. }) => (Stopped, Does { refused: Some(Refusal::StopLatched), ..Does::default() }),
             (Disarmed, E::Arm { now }) => {
@@ -175,6 +182,11 @@ impl Arming {
                 (Disarmed, Does { cancel_enable: true, ..ends(Ended::ArmTimedOut) })
             }
             (Enabling { .. } | Armed, E::LinkFault) => (Disarmed, ends(Ended::Link)),
+            (Stopped, E::PackLatched) => (Stopped, Does::default()),
+            (_, E::PackLatched) => (
+                Stopped,
+                Does { clear_commands: true, settle: true, ended: Some(Ended::PackLatched), ..Does::default() },
+            ),
             (Stopped, E::Guard) => (Stopped, Does { send_quick_stop: true, ..Does::default() }),
             (_, E::Guard) => (Disarmed, Does { send_quick_stop: true, cancel_enable: true, ..ends(Ended::Guard) }),
             (s, _) => (s, Does::default()),

@@ -19,7 +19,9 @@ use super::sequence::{OVERRIDES, RESUME_TOLERANCE, RunState, SequenceRun};
 use crate::cables::{CableLengths, shape_from_lengths, straight_lengths};
 use crate::ik::{Mode, Settings, Target};
 use crate::kinematics::tool_pose;
-use crate::link::protocol::{Command, MOTION_ENABLED, MOTORS, Message, PackState, Reply, Setpoint, Telemetry};
+use crate::link::protocol::{
+    Command, ESTOP_LATCHED, MOTION_ENABLED, MOTORS, Message, PACK_ESTOP, PackState, Reply, Setpoint, Telemetry,
+};
 use crate::link::stats::LinkStats;
 use crate::math::{Rotation, Vec3, rad};
 use crate::motion::job::{Goal, Job, Outcome};
@@ -44,6 +46,9 @@ const UNWANTED_STOP_EVERY: f64 = 1.0;
 /// moves, and this often while all is still, s.
 const FIT_PERIOD: f64 = 0.02;
 const FIT_PERIOD_STILL: f64 = 0.1;
+/// Telemetry this long after the pack acknowledged the reset of its E-STOP
+/// latch may still have been sent before it, s.
+const RESET_SEEN: f64 = 0.2;
 /// Jogs waiting for the one being solved; more are refused.
 const INTENTS: usize = 16;
 /// Home goes at this share of the speed limits.
@@ -290,6 +295,8 @@ pub struct Console {
     intents: VecDeque<Intent>,
     /// Commands sent and not yet acknowledged, each sent again until it is.
     commands: Commands,
+    /// When the pack acknowledged the reset of its E-STOP latch (stream time).
+    reset_at: f64,
     /// When the console last quick-stopped a pack armed without it.
     unwanted_stop_at: f64,
     /// Commands due to be sent again (the stream sends them after the setpoint).
@@ -340,6 +347,7 @@ fn command_name(command: Command) -> &'static str {
         Command::ClearFault => "clear fault",
         Command::SetZero => "set zero",
         Command::SetWatchdog => "set watchdog",
+        Command::ResetStop => "reset stop",
     }
 }
 
@@ -427,6 +435,7 @@ impl Console {
             jobs: 0,
             intents: VecDeque::new(),
             commands: Commands::default(),
+            reset_at: f64::NEG_INFINITY,
             unwanted_stop_at: f64::NEG_INFINITY,
             outgoing: Vec::new(),
             gripper_move: None,
@@ -621,6 +630,7 @@ impl Console {
                 Ended::PackLeft(state) => format!("the pack reports {} on its own", state_name(state)),
                 Ended::Link => "the link is lost".into(),
                 Ended::Guard => "the stream's guard tripped".into(),
+                Ended::PackLatched => "the pack's E-STOP is latched".into(),
             };
             self.halt(&why);
             // Off, and it stays off until asked again: re-arming starts nothing.
@@ -639,6 +649,10 @@ impl Console {
         }
         if does.send_quick_stop {
             let m = self.command(Command::QuickStop, 0);
+            self.outgoing.push(m);
+        }
+        if does.send_reset {
+            let m = self.command(Command::ResetStop, 0);
             self.outgoing.push(m);
         }
         does
@@ -703,6 +717,7 @@ impl Console {
                         "E-STOP reset: the console stays disarmed and nothing moves; arm ({}) to go on",
                         self.key(Action::Arm)
                     ));
+                    return self.sends();
                 }
             }
             Action::Quit => {
@@ -1579,6 +1594,23 @@ impl Console {
                 ));
             }
         }
+        // The pack's latch, set by this console before it restarted or in an
+        // earlier session, is the console's too (telemetry sent before the
+        // pack took the console's own reset is not).
+        if t.flags & PACK_ESTOP != 0
+            && !self.estop()
+            && self.banner.is_none()
+            && !self.commands.awaits(Command::ResetStop)
+            && self.now - self.reset_at > RESET_SEEN
+            && self.transit(Event::PackLatched).ended.is_some()
+        {
+            self.say(format!(
+                "the pack's E-STOP is latched (from before this console started, or an earlier session): it stays \
+                 latched here too; reset it ({}) once it is safe, then arm ({})",
+                self.key(Action::ResetStop),
+                self.key(Action::Arm)
+            ));
+        }
         // The pack armed while the console is not (an enable whose
         // acknowledgement came too late, a copy of an enable that met a
         // stop, a disarm of the console's own): the console brings it down.
@@ -1708,6 +1740,9 @@ impl Console {
             return;
         };
         let command = Some(answered.command);
+        if answered.command == Command::ResetStop {
+            self.reset_at = self.now;
+        }
         if answered.command == Command::Enable {
             self.transit(Event::EnableAnswered { accepted: reply == Reply::Accepted });
         }
@@ -1734,6 +1769,7 @@ impl Console {
                 "its motors have had no zero since it started (they lose their turns over a restart); \
                  straighten the arms, set zero (press shift-z twice), then arm"
             }
+            Reply::StopLatched => "its E-STOP is latched; reset it (shift-r) once it is safe, then arm",
         };
         self.say(format!("the pack refused {name}: {why}"));
     }
@@ -1879,7 +1915,9 @@ impl Console {
     }
 
     fn hold_setpoint(&self) -> Setpoint {
-        Setpoint { time_us: (self.now * 1e6) as u64, positions: self.commanded, spindle_rpm: 0, flags: 0 }
+        // The latch goes out with every setpoint: the pack latches its own.
+        let flags = if self.estop() { ESTOP_LATCHED } else { 0 };
+        Setpoint { time_us: (self.now * 1e6) as u64, positions: self.commanded, spindle_rpm: 0, flags }
     }
 }
 

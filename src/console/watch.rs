@@ -299,6 +299,7 @@ mod tests {
             time_us: 0,
             last_setpoint: 0,
             state: crate::link::protocol::PackState::Armed,
+            flags: 0,
             spindle_rpm: 0,
             refused: 0,
             motors: [MotorReport::default(); MOTORS],

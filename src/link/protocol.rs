@@ -125,6 +125,8 @@ pub enum Command {
     ClearFault = 4,
     SetZero = 5,
     SetWatchdog = 6,
+    /// Reset the pack's E-STOP latch (docs/protocol.md, "E-STOP").
+    ResetStop = 7,
 }
 
 /// An acknowledgement's result.
@@ -138,6 +140,8 @@ pub enum Reply {
     /// Enable refused: the pack's positions have no zero since it started
     /// (its drives lose their turns over a restart): set zero first.
     NotZeroed = 5,
+    /// Enable refused: the pack's E-STOP is latched; reset it (command 7) first.
+    StopLatched = 6,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -145,11 +149,15 @@ pub struct Setpoint {
     pub time_us: u64,
     pub positions: [i32; MOTORS],
     pub spindle_rpm: u16,
-    /// Bit 0: motion enabled.
+    /// Bit 0: motion enabled; bit 1: the console's E-STOP is latched.
     pub flags: u16,
 }
 
 pub const MOTION_ENABLED: u16 = 1;
+/// Setpoint flag: the console's E-STOP is latched; the pack latches its own.
+pub const ESTOP_LATCHED: u16 = 1 << 1;
+/// Telemetry's pack flags, bit 0: the pack's E-STOP is latched.
+pub const PACK_ESTOP: u8 = 1;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct MotorReport {
@@ -167,6 +175,8 @@ pub struct Telemetry {
     /// The sequence of the last setpoint applied in this session; 0 for none yet.
     pub last_setpoint: u64,
     pub state: PackState,
+    /// Bit 0 (`PACK_ESTOP`): the pack's E-STOP is latched.
+    pub flags: u8,
     pub spindle_rpm: u16,
     /// Frames the pack has refused since it started, for every reason.
     pub refused: u32,
@@ -281,7 +291,7 @@ pub fn encode(frame: &Frame, signer: &Signer, out: &mut Vec<u8>) {
         Message::Telemetry(t) => {
             out.extend_from_slice(&t.time_us.to_le_bytes());
             out.extend_from_slice(&(t.last_setpoint & SEQUENCE_MAX).to_le_bytes());
-            out.extend_from_slice(&[t.state as u8, 0]);
+            out.extend_from_slice(&[t.state as u8, t.flags]);
             out.extend_from_slice(&t.spindle_rpm.to_le_bytes());
             out.extend_from_slice(&t.refused.to_le_bytes());
             for m in &t.motors {
@@ -401,7 +411,7 @@ pub fn decode(bytes: &[u8], signer: &Signer) -> Result<Frame, FrameError> {
             let time_us = r.u64();
             let last_setpoint = r.u64() & SEQUENCE_MAX;
             let state = pack_state(r.u8()).ok_or(FrameError::BadValue)?;
-            let _reserved = r.u8();
+            let flags = r.u8();
             let spindle_rpm = r.u16();
             let refused = r.u32();
             let mut motors = [MotorReport::default(); MOTORS];
@@ -414,7 +424,15 @@ pub fn decode(bytes: &[u8], signer: &Signer) -> Result<Frame, FrameError> {
                 let _reserved = r.u8();
                 m.errors = r.u16();
             }
-            Message::Telemetry(Box::new(Telemetry { time_us, last_setpoint, state, spindle_rpm, refused, motors }))
+            Message::Telemetry(Box::new(Telemetry {
+                time_us,
+                last_setpoint,
+                state,
+                flags,
+                spindle_rpm,
+                refused,
+                motors,
+            }))
         }
         0x11 => {
             let sequence = r.u64() & SEQUENCE_MAX;
@@ -436,6 +454,7 @@ pub fn command(code: u8) -> Option<Command> {
         4 => Command::ClearFault,
         5 => Command::SetZero,
         6 => Command::SetWatchdog,
+        7 => Command::ResetStop,
         _ => return None,
     })
 }
@@ -469,6 +488,7 @@ fn reply(code: u8) -> Option<Reply> {
         3 => Reply::FaultCausePresent,
         4 => Reply::ArgumentOutOfRange,
         5 => Reply::NotZeroed,
+        6 => Reply::StopLatched,
         _ => return None,
     })
 }

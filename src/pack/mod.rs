@@ -17,7 +17,8 @@ pub use sim::{OVERHEATED, PackConfig, SimBus, TEMPERATURE_LIMIT, TEMPERATURE_RES
 use crate::link::auth::{Key, Signer};
 use crate::link::limits::Limits;
 use crate::link::protocol::{
-    Command, Frame, MOTION_ENABLED, Message, PackState, Reply, Setpoint, Telemetry, command, decode, errors,
+    Command, ESTOP_LATCHED, Frame, MOTION_ENABLED, Message, PACK_ESTOP, PackState, Reply, Setpoint, Telemetry, command,
+    decode, errors,
 };
 use crate::link::session::{Admitted, ConsoleSession, PackSession, PackView, Peer};
 use crate::link::stats::LinkStats;
@@ -37,6 +38,9 @@ pub struct Pack<B: Bus = SimBus> {
     /// The motors.
     pub bus: B,
     pub state: PackState,
+    /// The E-STOP is latched (a setpoint said the console's is): nothing arms
+    /// until a reset stop command, whatever console asks.
+    pub estop: bool,
     /// The spindle's top speed, rpm: faster setpoints are held to it.
     spindle_max_rpm: f64,
     watchdog: f64,
@@ -88,6 +92,7 @@ impl<B: Bus> Pack<B> {
         Pack {
             bus,
             state: PackState::Idle,
+            estop: false,
             spindle_max_rpm: f64::from(limits.spindle_max_rpm),
             watchdog: DEFAULT_WATCHDOG,
             last_feed: 0.0,
@@ -175,6 +180,14 @@ impl<B: Bus> Pack<B> {
         match frame.message {
             Message::Setpoint(s) => {
                 self.last_feed = now;
+                if s.flags & ESTOP_LATCHED != 0 && !self.estop {
+                    // The console's E-STOP, known here too: a console that
+                    // restarts, or a copy of an enable still on its way, cannot
+                    // arm the pack until the stop is reset.
+                    tracing::info!("pack: E-STOP latched by the console");
+                    self.estop = true;
+                    self.quick_stop(now);
+                }
                 self.apply(&s, frame.sequence);
                 None
             }
@@ -209,6 +222,7 @@ impl<B: Bus> Pack<B> {
 
     fn command(&mut self, command: Command, argument: u16, now: f64) -> Reply {
         match command {
+            Command::Enable if self.estop => Reply::StopLatched,
             Command::Enable => match self.state {
                 PackState::Idle => {
                     if let Some(why) = self.bus.not_ready() {
@@ -254,6 +268,10 @@ impl<B: Bus> Pack<B> {
                 if !self.bus.set_zero() {
                     return Reply::NotInThisState;
                 }
+                Reply::Accepted
+            }
+            Command::ResetStop => {
+                self.estop = false;
                 Reply::Accepted
             }
             Command::SetWatchdog => {
@@ -339,6 +357,7 @@ impl<B: Bus> Pack<B> {
             time_us: (self.now * 1e6) as u64,
             last_setpoint: self.last_setpoint,
             state: self.state,
+            flags: if self.estop { PACK_ESTOP } else { 0 },
             spindle_rpm: self.bus.spindle_rpm().round().clamp(0.0, f64::from(u16::MAX)) as u16,
             refused: u32::try_from(self.stats.error_total()).unwrap_or(u32::MAX),
             motors,

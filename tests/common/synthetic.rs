@@ -101,7 +101,8 @@ pub fn write(path: &std::path::Path, seconds: f64, rate_hz: f64) {
         if state == PackState::Fault {
             motors[4].errors = tendon::link::protocol::errors::OVER_TEMPERATURE;
         }
-        let telemetry = Telemetry { time_us: k * 1000, last_setpoint: k, state, spindle_rpm: 0, refused: 0, motors };
+        let telemetry =
+            Telemetry { time_us: k * 1000, last_setpoint: k, state, flags: 0, spindle_rpm: 0, refused: 0, motors };
         // As fast as the writer takes them, nothing dropped.
         while recorder.view().written + (QUEUE as u64) / 2 < sent {
             std::thread::sleep(std::time::Duration::from_micros(200));

@@ -546,6 +546,8 @@ fn telemetry(t: &TelemetryRecord) -> Telemetry {
         time_us: t.time_us,
         last_setpoint: t.last_setpoint,
         state,
+        // (Not recorded: the replay's latch follows the console's messages.)
+        flags: 0,
         spindle_rpm: t.spindle_rpm,
         refused: t.refused,
         motors,

@@ -208,8 +208,15 @@ mod tests {
             m.current_ma = 310;
             m.errors = (k as u16) & 0x3;
         }
-        let t =
-            Telemetry { time_us: 7, last_setpoint: 3, state: PackState::Fault, spindle_rpm: 10, refused: 1, motors };
+        let t = Telemetry {
+            time_us: 7,
+            last_setpoint: 3,
+            state: PackState::Fault,
+            flags: 0,
+            spindle_rpm: 10,
+            refused: 1,
+            motors,
+        };
         let Record::Telemetry(r) = Record::telemetry(9, &t, &[k; MOTORS]) else { unreachable!() };
         serde_json::to_vec(&r).expect("serialisable")
     }
