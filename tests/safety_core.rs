@@ -68,10 +68,14 @@ impl Bench {
         }
     }
 
+    /// An operator action; its jobs are worked out at once.
     fn act(&mut self, action: Action) {
-        for e in self.console.act(action) {
-            if let Effect::Send(m) = e {
-                self.send(m);
+        let mut effects: VecDeque<Effect> = self.console.act(action).into();
+        while let Some(e) = effects.pop_front() {
+            match e {
+                Effect::Send(m) => self.send(m),
+                Effect::Solve(job) => effects.extend(self.console.solved(job.run())),
+                Effect::Load(_) | Effect::Quit => {}
             }
         }
     }
@@ -195,4 +199,53 @@ fn the_pack_keeps_the_consoles_latch_and_a_restarted_console_inherits_it() {
     b.act(Action::Arm);
     b.run(0.05);
     assert!(b.console.armed(), "said: {:?}", b.said());
+}
+
+/// Finding 10: a pack killed mid-jog and restarted reported straight arms,
+/// the measured tip jumped on screen, and arming took it back with no word.
+#[test]
+fn a_restarted_pack_is_said_and_arming_waits_for_a_set_zero() {
+    let mut b = Bench::new();
+    b.act(Action::Arm);
+    b.run(0.02);
+    assert!(b.console.armed());
+    b.act(Action::StepLarger);
+    b.act(Action::JogZMinus);
+    b.run(1.5);
+    let bent = b.pack.telemetry();
+    // The pack is killed and started again: its motors count from zero, idle;
+    // the console finds it in a new session.
+    let profile = (*b.console.profile).clone();
+    b.pack = Pack::new(PackConfig::from_profile(&profile));
+    b.session = ConsoleSession::default();
+    assert!(b.pack.welcome(&mut b.session, None, 0.0));
+    b.t = 0.0;
+    b.run(0.02);
+    // How far the cables' readings moved, from the two frames' counts and the profile's drums.
+    let Message::Telemetry(bent) = bent.message else { panic!("telemetry") };
+    let jump = profile
+        .motors
+        .iter()
+        .map(|m| {
+            let counts = f64::from(bent.motors[usize::from(m.id) - 1].position).abs();
+            counts / f64::from(m.counts_per_rev) * std::f64::consts::TAU * m.drum_radius
+        })
+        .fold(0.0, f64::max);
+    assert!(jump > 1.0, "the jog moved a cable {jump:.2} mm");
+    let said = b.said();
+    let restart = said.iter().find(|m| m.starts_with("the pack restarted")).unwrap_or_else(|| panic!("{said:?}"));
+    assert!(restart.contains(&format!("up to {jump:.1} mm")), "{restart}");
+    assert!(!b.console.armed());
+    b.states.clear();
+    b.act(Action::Arm);
+    b.run(0.05);
+    assert!(!b.console.armed() && b.states.iter().all(|&s| s != PackState::Armed), "armed after a restart");
+    assert!(b.said().last().is_some_and(|m| m.starts_with("cannot arm: the pack restarted")), "{:?}", b.said());
+    // Set zero (asked twice), then arm.
+    b.act(Action::SetZero);
+    b.act(Action::SetZero);
+    b.run(0.02);
+    b.act(Action::Arm);
+    b.run(0.05);
+    assert!(b.console.armed(), "{:?}", b.said());
 }

@@ -297,6 +297,9 @@ pub struct Console {
     commands: Commands,
     /// When the pack acknowledged the reset of its E-STOP latch (stream time).
     reset_at: f64,
+    /// The pack restarted and its motors then read this far from where they
+    /// were (mm, and the motor): arming waits for a set zero.
+    pub restarted: Option<(f64, u8)>,
     /// When the console last quick-stopped a pack armed without it.
     unwanted_stop_at: f64,
     /// Commands due to be sent again (the stream sends them after the setpoint).
@@ -436,6 +439,7 @@ impl Console {
             intents: VecDeque::new(),
             commands: Commands::default(),
             reset_at: f64::NEG_INFINITY,
+            restarted: None,
             unwanted_stop_at: f64::NEG_INFINITY,
             outgoing: Vec::new(),
             gripper_move: None,
@@ -1030,6 +1034,14 @@ impl Console {
             self.say(format!("cannot arm: {why}"));
             return Vec::new();
         }
+        if let Some((mm, id)) = self.restarted {
+            self.say(format!(
+                "cannot arm: the pack restarted and its motors read up to {mm:.1} mm from where they were (motor \
+                 {id}); straighten the arms, set zero ({} twice), then arm",
+                self.key(Action::SetZero)
+            ));
+            return Vec::new();
+        }
         // Arm where the motors are: nothing is commanded anywhere else until
         // the operator asks.
         self.refresh_measured();
@@ -1566,6 +1578,12 @@ impl Console {
     /// says so; while it is not, the goals follow the measured arm.
     pub fn telemetry(&mut self, t: Telemetry) {
         let was = self.pack.as_ref().map(|p| p.state);
+        if let Some(before) = self.pack
+            && t.time_us < before.time_us
+            && self.banner.is_none()
+        {
+            self.pack_restarted(&before, &t);
+        }
         self.link_lost = false;
         self.pack = Some(t);
         self.current_rms.update(&t);
@@ -1636,6 +1654,34 @@ impl Console {
         if self.now - self.last_fit >= period {
             self.refresh_measured();
         }
+    }
+
+    /// The pack's clock began again: it restarted (a new session after it, or
+    /// the same one resumed by a pack that forgot it). What its motors read
+    /// now may not be where the arms are: said, and arming waits for a set
+    /// zero where the readings moved.
+    fn pack_restarted(&mut self, before: &Telemetry, now: &Telemetry) {
+        let (mm, id) = self
+            .profile
+            .motors
+            .iter()
+            .filter_map(|m| {
+                let i = usize::from(m.id).checked_sub(1)?;
+                let moved = i64::from(now.motors.get(i)?.position) - i64::from(before.motors.get(i)?.position);
+                Some((m.change_mm(moved).abs(), m.id))
+            })
+            .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
+        // Less than a millimetre of cable: the drives kept their turns.
+        let zero = if mm >= 1.0 {
+            self.restarted = Some((mm, id));
+            format!("; arming waits until you straighten the arms and set zero ({} twice)", self.key(Action::SetZero))
+        } else {
+            String::new()
+        };
+        self.say(format!(
+            "the pack restarted (its clock began again): its motors read up to {mm:.1} mm from where they were \
+             (motor {id}); check the arms{zero}"
+        ));
     }
 
     /// Fit each arm's shape to its measured cables (warm-started from the last
@@ -1750,10 +1796,13 @@ impl Console {
         let why = match reply {
             Reply::Accepted => {
                 match command {
-                    Some(Command::SetZero) => self.say(
-                        "zero set: every motor's present position is now its zero; the arms are taken to be \
+                    Some(Command::SetZero) => {
+                        self.restarted = None;
+                        self.say(
+                            "zero set: every motor's present position is now its zero; the arms are taken to be \
                          straight there",
-                    ),
+                        )
+                    }
                     Some(Command::ClearFault) => {
                         self.say(format!("fault cleared: arm ({}) when ready", self.key(Action::Arm)))
                     }
