@@ -61,7 +61,7 @@ use tendon::link::stats::LinkStats;
 use tendon::motion::job::Outcome;
 use tendon::profile::Profile;
 
-const CASES: u32 = 48;
+const CASES: u32 = 1000;
 const STEPS: usize = 50;
 const SEED: u64 = 22;
 
@@ -771,6 +771,8 @@ struct Current {
     live: bool,
     answered: bool,
     accepted: bool,
+    /// The console has said that the pack refused this command since it was issued.
+    told: bool,
 }
 
 impl World {
@@ -907,8 +909,10 @@ impl World {
             .filter_map(|s| if let Message::Command { code, .. } = s.frame.message { Some(code) } else { None })
             .collect();
         for code in fresh {
-            self.commands
-                .insert(code, Current { from: first, at: self.t, live: true, answered: false, accepted: false });
+            self.commands.insert(
+                code,
+                Current { from: first, at: self.t, live: true, answered: false, accepted: false, told: false },
+            );
             if code == Command::Enable as u8 && action == Action::Arm {
                 // The operator armed anew: enables from here on are theirs.
                 self.after_stop = false;
@@ -1033,11 +1037,17 @@ impl World {
                     code_name(command),
                     if of_current { "" } else { " (of an older command)" }
                 ));
+                let refusal_told = new_lines.iter().any(|m| m.contains("refused"));
+                if let Some(c) = self.commands.get_mut(&command).filter(|_| refusal_told) {
+                    c.told = true;
+                }
                 if let (true, Some(c)) = (of_current, current) {
                     let live = c.live && self.t - c.at < COMMAND_TIMEOUT;
+                    // The first answer to the operator's latest command, a
+                    // refusal: the operator must hear of it (on this answer, or
+                    // already on an older copy's).
                     if live && !c.answered && reply != Reply::Accepted {
-                        let told = new_lines.iter().any(|m| m.contains("refused"));
-                        if !told {
+                        if !(refusal_told || c.told) {
                             self.fail(
                                 ACKS,
                                 format!(
@@ -1053,15 +1063,18 @@ impl World {
                         c.accepted |= reply == Reply::Accepted;
                     }
                 }
+                // What an answer completes, it completes for its own command.
+                // (An answer to an older copy of the same command may say so:
+                // the pack did it.)
                 for (text, code) in [("zero set", Command::SetZero), ("fault cleared", Command::ClearFault)] {
                     if new_lines.iter().any(|m| m.starts_with(text)) {
-                        let ok = of_current && command == code as u8 && reply == Reply::Accepted;
+                        let ok = frame.is_some_and(|(_, c)| c == code as u8) && reply == Reply::Accepted;
                         if !ok {
                             self.fail(
                                 ACKS,
                                 format!(
                                     "the console said \"{text}\" on the ack of {} seq {sequence} ({reply:?}), \
-                                     not on an accepted ack of the operator's latest {}",
+                                     not on an accepted ack of a {} frame",
                                     code_name(command),
                                     code_name(code as u8)
                                 ),
@@ -1180,16 +1193,18 @@ impl World {
             self.run.drain(..n - 100);
         }
         // Property 5.
-        let (_, before) = self.run[self.run.len() - 2];
+        // A change since the setpoint before is asked for if a move was
+        // under way at any time since then (a late tick covers up to 10 ms).
+        let (since, before) = self.run[self.run.len() - 2];
         for (m, (&now_at, &was)) in s.positions.iter().zip(&before).enumerate() {
             if now_at != was {
                 self.moved_ever = true;
-                if now > self.may_move_until[m] {
+                if since > self.may_move_until[m] {
                     self.fail(
                         UNASKED,
                         format!(
                             "motor {} moved from {} to {} counts with no jog, home or gripper move under way \
-                             (the last one asked for it until {:.3} s of stream time, now {now:.3})",
+                             (the last one asked for it until {:.3} s of stream time, now {since:.3} to {now:.3})",
                             m + 1,
                             was,
                             now_at,
