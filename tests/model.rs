@@ -1046,17 +1046,14 @@ impl World {
                     // The first answer to the operator's latest command, a
                     // refusal: the operator must hear of it (on this answer, or
                     // already on an older copy's).
-                    if live && !c.answered && reply != Reply::Accepted {
-                        if !(refusal_told || c.told) {
-                            self.fail(
-                                ACKS,
-                                format!(
-                                    "the pack refused the operator's {} ({reply:?}) and the console did not \
-                                     say so",
-                                    code_name(command)
-                                ),
-                            );
-                        }
+                    if live && !c.answered && reply != Reply::Accepted && !(refusal_told || c.told) {
+                        self.fail(
+                            ACKS,
+                            format!(
+                                "the pack refused the operator's {} ({reply:?}) and the console did not say so",
+                                code_name(command)
+                            ),
+                        );
                     }
                     if let Some(c) = self.commands.get_mut(&command) {
                         c.answered = true;
