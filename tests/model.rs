@@ -42,9 +42,16 @@
 //!   gripper move or spindle start that the operator asked for since arming
 //!   can be under way (its move's duration, as the solver planned it).
 //!
-//! Cases: `CASES` (48) per property, each of 1 to `STEPS` (40) transitions of
-//! up to 0.7 s of simulated time; `PROPTEST_CASES` overrides the count and
-//! `PROPTEST_RNG_SEED` the fixed seed (`SEED`).
+//! Cases: `CASES` (1000) per property, each of 5 to `STEPS` (50)
+//! transitions (a step is up to 0.7 s of simulated time, a key, a burst of up
+//! to 5 keys, a resize, a change of the link's weather, a pack restart, a
+//! motor fault, or a stall of the console's thread of up to 40 ms), from the
+//! fixed seed `SEED`: the same cases every run. `PROPTEST_CASES` overrides the
+//! count and `PROPTEST_RNG_SEED` the seed, for long runs. All six tests take
+//! about 15 s on 2 cores in release while they pass.
+//!
+//! Below the properties, the shortest failing histories they found on the
+//! branch this was written on (findings 1, 2 and 6 of issue 22), replayed.
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
@@ -740,6 +747,9 @@ struct World {
     consoles: u32,
     /// Frames the console has sent.
     numbered: u64,
+    /// Every frame to the console takes exactly this long (a hand-made
+    /// history's link); those to the pack none.
+    fixed_delay: Option<Us>,
     // -- property 1: the operator stopped and has not yet reset and armed.
     after_stop: bool,
     // -- property 2: the newest telemetry the console took (sent at, state).
@@ -798,6 +808,7 @@ impl World {
             size: (200, 60),
             consoles: 1,
             numbered: 0,
+            fixed_delay: None,
             after_stop: false,
             newest: None,
             stream_time: 0.0,
@@ -838,9 +849,12 @@ impl World {
 
     /// When a frame sent now arrives: lost (`drop` %), once, or twice
     /// (`duplicate` %), each copy after its own delay.
-    fn fates(&mut self, drop: u8) -> Vec<Us> {
+    fn fates(&mut self, drop: u8, to_console: bool) -> Vec<Us> {
         if self.rng.chance(drop) {
             return Vec::new();
+        }
+        if let Some(delay) = self.fixed_delay.filter(|_| to_console) {
+            return vec![self.t + delay];
         }
         let copies = if self.rng.chance(self.weather.duplicate) { 2 } else { 1 };
         let delay = u64::from(self.weather.delay).min(MAX_DELAY);
@@ -862,7 +876,7 @@ impl World {
                     if fresh { "" } else { ", again" }
                 ));
             }
-            let arrivals = self.fates(self.weather.drop_to_pack);
+            let arrivals = self.fates(self.weather.drop_to_pack, false);
             self.to_pack.send(frame, meta, &arrivals, &mut self.order);
         }
     }
@@ -960,7 +974,7 @@ impl World {
             if let Message::Ack { sequence, command, reply } = frame.message {
                 self.note(format!("pack acks {} seq {sequence}: {reply:?}", code_name(command)));
             }
-            let arrivals = self.fates(self.weather.drop_to_console);
+            let arrivals = self.fates(self.weather.drop_to_console, true);
             self.to_console.send(frame, self.t, &arrivals, &mut self.order);
         }
     }
@@ -1509,6 +1523,9 @@ fn config() -> Config {
     }
     // A failing case shrinks for a while, not for ever.
     config.max_shrink_iters = 4096;
+    // Each run is the same cases, from the fixed seed: none are saved to
+    // re-run first (the shortest failing histories are the tests below).
+    config.failure_persistence = None;
     config
 }
 
@@ -1582,4 +1599,113 @@ fn on_a_clear_link_the_console_arms_the_model_pack_and_moves_it() {
     world.run_for(20 * MS);
     assert_eq!(world.pack.state, PackState::Idle, "{:?}", world.driver.console.log);
     assert!(world.driver.console.log.iter().any(|(_, m)| m.starts_with("fault cleared")));
+}
+
+// ---------------------------------------------------------------------------
+// The shortest failing histories the properties found on the main branch of
+// issue 22 (its findings 1, 2 and 6), replayed as they were shrunk, and one
+// made by hand. Each fails on that branch and passes once the console is right.
+
+/// One history, checked for the properties in `C`.
+fn replay<const C: u8>(init: Init, steps: Vec<(Step, u64)>) {
+    let operator = Intent { init, stopped: false, arming: false, faulted: false };
+    <Machine<C> as StateMachineTest>::test_sequential(Config::default(), operator, steps, None);
+}
+
+fn wait(ms: u16) -> (Step, u64) {
+    (Step::Wait(ms), 0)
+}
+
+fn act(action: Action) -> (Step, u64) {
+    (Step::Act(action), 0)
+}
+
+fn link(drop_to_pack: u8, drop_to_console: u8) -> (Step, u64) {
+    (Step::Weather(Weather { drop_to_pack, drop_to_console, ..Weather::CLEAR }), 0)
+}
+
+/// Finding 1: the enable is lost, the operator stops (the quick-stop meets an
+/// idle pack: nothing to stop), and the console's resend of the enable 50 ms
+/// later arms the pack.
+#[test]
+fn a_stop_cancels_the_enable_not_yet_acknowledged() {
+    let init = Init { weather: Weather::CLEAR, seed: 1, needs_zero: false };
+    replay::<STOP>(init, vec![link(100, 0), act(Action::Arm), link(0, 0), act(Action::Stop), wait(120)]);
+}
+
+/// Finding 1 as the property shrank it: a confirmation cancelled by the reset
+/// key, then arm and stop in one burst, 22 % of frames to the pack lost.
+#[test]
+fn a_stop_cancels_the_enable_shrunk() {
+    let weather = Weather { drop_to_pack: 22, ..Weather::CLEAR };
+    let init = Init { weather, seed: 4302211334212349855, needs_zero: false };
+    replay::<STOP>(
+        init,
+        vec![
+            wait(1),
+            wait(1),
+            act(Action::SetZero),
+            act(Action::ResetStop),
+            (Step::Burst(vec![Action::Arm, Action::Stop]), 15322679102134879902),
+            (Step::Wait(120), 414328496764613588),
+        ],
+    );
+}
+
+/// Finding 2 as the property shrank it: arm, disarm, arm in one burst; the
+/// first enable's acknowledgement (the second's is lost, 7 % of frames to the
+/// console) arms the console for the third.
+#[test]
+fn an_old_enable_acknowledgement_does_not_arm_a_new_one_shrunk() {
+    let weather = Weather { drop_to_console: 7, ..Weather::CLEAR };
+    let init = Init { weather, seed: 9770800295076092513, needs_zero: false };
+    replay::<ACKS>(
+        init,
+        vec![(Step::Burst(vec![Action::Arm, Action::Disarm, Action::Arm]), 7433619328616005439), wait(1)],
+    );
+}
+
+/// Finding 6 as the property shrank it: the gripper reversed mid-ramp starts
+/// a ramp from rest while its cable moves at 3000 counts/s.
+#[test]
+fn reversing_the_gripper_keeps_the_acceleration_limit_shrunk() {
+    let init = Init { weather: Weather::CLEAR, seed: 0, needs_zero: false };
+    replay::<LIMITS>(
+        init,
+        vec![act(Action::Arm), act(Action::GripperClose), wait(54), wait(7), act(Action::GripperOpen)],
+    );
+}
+
+/// Finding 2, by hand: the pack's answers take 30 ms. Arm (the pack arms),
+/// disarm, a motor faults, arm again before the console has heard of any of
+/// it: the pack refuses the second enable (not in this state), and the
+/// console, which took the first enable's late answer for the second's, must
+/// still tell the operator of the refusal, and must not have armed on it.
+#[test]
+fn the_refusal_of_the_current_enable_is_told() {
+    let init = Init { weather: Weather::CLEAR, seed: 3, needs_zero: false };
+    let mut world = World::new(0, &init);
+    world.run_for(20 * MS);
+    world.fixed_delay = Some(30 * MS);
+    world.act(Action::Arm);
+    world.run_for(2 * MS);
+    assert_eq!(world.pack.state, PackState::Armed);
+    world.act(Action::Disarm);
+    world.run_for(MS);
+    let until = world.t + 10_000 * MS;
+    world.pack.inject(0, errors::ENCODER, until);
+    world.run_for(3 * MS);
+    assert_eq!(world.pack.state, PackState::Fault);
+    world.act(Action::Arm);
+    let mut armed = false;
+    for _ in 0..100 {
+        world.run_for(MS);
+        armed |= world.driver.console.armed;
+    }
+    let log: Vec<&str> = world.driver.console.log.iter().map(|(_, m)| m.as_str()).collect();
+    assert!(
+        log.iter().any(|m| m.starts_with("the pack refused arm")),
+        "the pack refused the enable and the console did not say so: {log:#?}"
+    );
+    assert!(!armed, "the console armed on the first enable's answer: {log:#?}");
 }
