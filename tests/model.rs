@@ -1327,11 +1327,12 @@ fn action(operator: &Intent) -> BoxedStrategy<Action> {
     let arm = if operator.arming || operator.stopped { 2 } else { 10 };
     let jog = if operator.arming { 16 } else { 2 };
     let clear = if operator.faulted { 8 } else { 1 };
+    let disarm = if operator.arming { 4 } else { 1 };
     prop_oneof![
         3 => Just(Stop),
         reset => Just(ResetStop),
         arm => Just(Arm),
-        2 => Just(Disarm),
+        disarm => Just(Disarm),
         clear => Just(ClearFault),
         3 => Just(SetZero),
         2 => Just(Home),
@@ -1354,6 +1355,12 @@ fn step(operator: &Intent) -> BoxedStrategy<Step> {
         2 => (120u16..=700).prop_map(Step::Wait),
         12 => action(operator).prop_map(Step::Act),
         2 => prop::collection::vec(action(operator), 2..6).prop_map(Step::Burst),
+        // A hand on the command keys: arming, disarming and stopping at once.
+        2 => prop::collection::vec(
+            prop::sample::select(vec![Action::Arm, Action::Disarm, Action::Stop, Action::ResetStop, Action::ClearFault]),
+            2..6
+        )
+        .prop_map(Step::Burst),
         1 => (prop_oneof![Just(200u16), 20u16..=200], prop_oneof![Just(60u16), 8u16..=60])
             .prop_map(|(w, h)| Step::Resize(w, h)),
         3 => weather().prop_map(Step::Weather),
