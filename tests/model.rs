@@ -33,10 +33,12 @@
 //!   within each motor's travel, and successive ones within its speed and
 //!   acceleration, in counts as `docs/protocol.md` converts them, with one
 //!   count of rounding on each setpoint (see `Limits`);
-//! - `every_ack_completes_its_own_command`: the console arms, says "zero set"
-//!   or says "fault cleared" only after an accepted acknowledgement of a frame
-//!   of the operator's latest such command (not an older one), and the first
-//!   answer to the current command, if a refusal, is told in the log;
+//! - `every_ack_completes_its_own_command`: the console arms only after an
+//!   accepted acknowledgement naming a frame of the operator's latest enable
+//!   (not an older enable's), says "zero set" or "fault cleared" only on an
+//!   accepted acknowledgement of that command, and when the first answer to
+//!   the operator's latest command (not cancelled by a stop, a disarm, a lost
+//!   link or its 0.5 s timeout) is a refusal, the log says the pack refused;
 //! - `nothing_moves_that_no_command_asked_for`: a motion-enabled setpoint
 //!   changes a motor's position (or runs the spindle) only while a jog, home,
 //!   gripper move or spindle start that the operator asked for since arming
@@ -47,8 +49,13 @@
 //! to 5 keys, a resize, a change of the link's weather, a pack restart, a
 //! motor fault, or a stall of the console's thread of up to 40 ms), from the
 //! fixed seed `SEED`: the same cases every run. `PROPTEST_CASES` overrides the
-//! count and `PROPTEST_RNG_SEED` the seed, for long runs. All six tests take
-//! about 15 s on 2 cores in release while they pass.
+//! count and `PROPTEST_RNG_SEED` the seed, for long runs. The whole file
+//! takes about 15 s on 2 cores in release (16 s with the three properties that
+//! fail on that branch shrinking).
+//!
+//! Not from the document: the limits digest in the model pack's welcome is
+//! the console's own (`tendon::link::limits`), so that arming is never refused
+//! for a digest the model got wrong; `tests/protocol_doc.rs` checks the digest.
 //!
 //! Below the properties, the shortest failing histories they found on the
 //! branch this was written on (findings 1, 2 and 6 of issue 22), replayed.
@@ -566,7 +573,9 @@ impl<T: Clone> Wire<T> {
 // ---------------------------------------------------------------------------
 // The adapter: every call into the console, as `run.rs`' controller makes it.
 // When the console's API changes (commands correlated by sequence), this is
-// the one place to change.
+// the one place to change: `send` is where each frame gets its sequence (tell
+// the console a command frame's there), `deliver` where an acknowledgement's
+// `sequence` is in hand (pass it to `acknowledged`).
 
 /// A frame the console sent, and whether it is a command it issued just now
 /// (an `Effect::Send`, not a resend from `take_outgoing`).
@@ -690,6 +699,8 @@ impl Driver {
         }
         match &frame.message {
             Message::Telemetry(t) => self.console.telemetry(**t),
+            // The acknowledgement names its command frame's `sequence`;
+            // today's console matches by the code alone.
             Message::Ack { command, reply, .. } => self.console.acknowledged(*command, *reply),
             Message::Welcome { limits, .. } => self.console.link.limits_differ = *limits != self.limits,
             _ => {}
@@ -770,8 +781,8 @@ struct World {
     /// What happened lately, for the failure's message.
     trace: VecDeque<String>,
     /// The pack armed at least once, and a move went out (for the smoke test).
-    pub armed_ever: bool,
-    pub moved_ever: bool,
+    armed_ever: bool,
+    moved_ever: bool,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -1009,7 +1020,7 @@ impl World {
         self.flush();
         self.stream_time += dt;
         self.check_armed();
-        self.check_setpoint(dt, &setpoint);
+        self.check_setpoint(&setpoint);
     }
 
     fn deliver(&mut self, frame: Frame, sent_at: Us) {
@@ -1136,7 +1147,7 @@ impl World {
     }
 
     /// Properties 3 and 5, on every setpoint the console makes.
-    fn check_setpoint(&mut self, _dt: f64, s: &Setpoint) {
+    fn check_setpoint(&mut self, s: &Setpoint) {
         if s.flags & MOTION_ENABLED == 0 {
             self.run.clear();
             return;
