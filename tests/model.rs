@@ -1336,11 +1336,11 @@ fn action(operator: &Intent) -> BoxedStrategy<Action> {
     use Action::*;
     let reset = if operator.stopped { 10 } else { 1 };
     let arm = if operator.arming || operator.stopped { 2 } else { 10 };
-    let jog = if operator.arming { 16 } else { 2 };
+    let jog = if operator.arming { 24 } else { 2 };
     let clear = if operator.faulted { 8 } else { 1 };
     let disarm = if operator.arming { 4 } else { 1 };
     prop_oneof![
-        3 => Just(Stop),
+        2 => Just(Stop),
         reset => Just(ResetStop),
         arm => Just(Arm),
         disarm => Just(Disarm),
@@ -1367,7 +1367,7 @@ fn step(operator: &Intent) -> BoxedStrategy<Step> {
         12 => action(operator).prop_map(Step::Act),
         2 => prop::collection::vec(action(operator), 2..6).prop_map(Step::Burst),
         // A hand on the command keys: arming, disarming and stopping at once.
-        2 => prop::collection::vec(
+        1 => prop::collection::vec(
             prop::sample::select(vec![Action::Arm, Action::Disarm, Action::Stop, Action::ResetStop, Action::ClearFault]),
             2..6
         )
