@@ -899,6 +899,7 @@ impl World {
         }
         self.note(format!("operator: {action:?}"));
         let armed = self.driver.console.armed;
+        let was_arming = self.driver.console.arming.is_some();
         let first = self.numbered + 1;
         match action {
             Action::Stop | Action::Quit => {
@@ -942,6 +943,10 @@ impl World {
                 // The operator armed anew: enables from here on are theirs.
                 self.after_stop = false;
             }
+        }
+        // (However the console sends its enable: at once, or queued for the tick.)
+        if action == Action::Arm && !was_arming && self.driver.console.arming.is_some() {
+            self.after_stop = false;
         }
         self.flush();
     }
