@@ -673,7 +673,12 @@ impl Driver {
     /// of the session (nothing before a welcome).
     fn send(&mut self, message: Message, fresh: bool, now: Us) {
         self.hello_if_due(now);
-        if let Some(frame) = self.session.frame(message) {
+        let setpoint = matches!(message, Message::Setpoint(_));
+        if let Some(frame) = self.session.frame(message.clone()) {
+            if !setpoint {
+                // Its answer is matched by this number.
+                self.console.sent(&message, frame.sequence);
+            }
             self.out.push(Sent { frame, fresh });
         }
     }
@@ -701,7 +706,7 @@ impl Driver {
             Message::Telemetry(t) => self.console.telemetry(**t),
             // The acknowledgement names its command frame's `sequence`;
             // today's console matches by the code alone.
-            Message::Ack { command, reply, .. } => self.console.acknowledged(*command, *reply),
+            Message::Ack { sequence, command, reply } => self.console.acknowledged(*sequence, *command, *reply),
             Message::Welcome { limits, .. } => self.console.link.limits_differ = *limits != self.limits,
             _ => {}
         }
@@ -898,8 +903,8 @@ impl World {
             return;
         }
         self.note(format!("operator: {action:?}"));
-        let armed = self.driver.console.armed;
-        let was_arming = self.driver.console.arming.is_some();
+        let armed = self.driver.console.armed();
+        let was_arming = self.driver.console.arming.is_arming();
         let first = self.numbered + 1;
         match action {
             Action::Stop | Action::Quit => {
@@ -945,7 +950,7 @@ impl World {
             }
         }
         // (However the console sends its enable: at once, or queued for the tick.)
-        if action == Action::Arm && !was_arming && self.driver.console.arming.is_some() {
+        if action == Action::Arm && !was_arming && self.driver.console.arming.is_arming() {
             self.after_stop = false;
         }
         self.flush();
@@ -1042,7 +1047,7 @@ impl World {
         match message {
             Message::Telemetry(t) => {
                 self.newest = Some((sent_at, t.state));
-                if self.driver.console.armed && !self.was_armed {
+                if self.driver.console.armed() && !self.was_armed {
                     self.note("console armed".into());
                     let ok = self.commands.get(&(Command::Enable as u8)).is_some_and(|c| c.accepted);
                     if !ok {
@@ -1113,12 +1118,12 @@ impl World {
             Message::Welcome { .. } => self.note("console takes a welcome: new session".into()),
             _ => {}
         }
-        self.was_armed = self.driver.console.armed;
+        self.was_armed = self.driver.console.armed();
     }
 
     /// Property 2, after every tick.
     fn check_armed(&mut self) {
-        let armed = self.driver.console.armed;
+        let armed = self.driver.console.armed();
         if armed != self.was_armed {
             self.note(format!("console {}", if armed { "armed" } else { "disarmed" }));
         }
@@ -1585,7 +1590,7 @@ fn on_a_clear_link_the_console_arms_the_model_pack_and_moves_it() {
     world.act(Action::Arm);
     world.run_for(20 * MS);
     assert_eq!(world.pack.state, PackState::Armed);
-    assert!(world.driver.console.armed, "{:?}", world.driver.console.log);
+    assert!(world.driver.console.armed(), "{:?}", world.driver.console.log);
     world.act(Action::StepLarger);
     world.act(Action::JogZMinus);
     world.run_for(300 * MS);
@@ -1598,20 +1603,20 @@ fn on_a_clear_link_the_console_arms_the_model_pack_and_moves_it() {
     assert_eq!(world.pack.state, PackState::Stopping);
     world.run_for(300 * MS);
     assert_eq!(world.pack.state, PackState::Idle);
-    assert!(!world.driver.console.armed && world.driver.console.estop);
+    assert!(!world.driver.console.armed() && world.driver.console.estop());
     // A stop then reset and arm: the pack arms again.
     world.act(Action::ResetStop);
     world.act(Action::Arm);
     world.run_for(20 * MS);
     assert_eq!(world.pack.state, PackState::Armed);
-    assert!(world.driver.console.armed);
+    assert!(world.driver.console.armed());
     // A lasting fault: stopping, then fault; clear fault is refused while its
     // cause lasts, then accepted.
     let until = world.t + 500 * MS;
     world.pack.inject(3, errors::OVER_CURRENT, until);
     world.run_for(300 * MS);
     assert_eq!(world.pack.state, PackState::Fault);
-    assert!(!world.driver.console.armed);
+    assert!(!world.driver.console.armed());
     world.act(Action::ClearFault);
     world.run_for(20 * MS);
     assert_eq!(world.pack.state, PackState::Fault);
@@ -1723,7 +1728,7 @@ fn the_refusal_of_the_current_enable_is_told() {
     let mut armed = false;
     for _ in 0..100 {
         world.run_for(MS);
-        armed |= world.driver.console.armed;
+        armed |= world.driver.console.armed();
     }
     let log: Vec<&str> = world.driver.console.log.iter().map(|(_, m)| m.as_str()).collect();
     assert!(
