@@ -67,8 +67,8 @@ use std::collections::{BTreeMap, VecDeque};
 use tendon::console::action::Action;
 use tendon::console::state::{Console, Effect};
 use tendon::link::protocol::{
-    Command, Frame, MOTION_ENABLED, MOTORS, Message, MotorReport, MotorState, PackState, Reply, Setpoint, Telemetry,
-    errors,
+    Command, ESTOP_LATCHED, Frame, MOTION_ENABLED, MOTORS, Message, MotorReport, MotorState, PackState, Reply,
+    Setpoint, Telemetry, errors,
 };
 use tendon::link::session::ConsoleSession;
 use tendon::link::stats::LinkStats;
@@ -231,6 +231,9 @@ struct Pack {
     /// A DYNAMIXEL-like pack: enable refused (5) until set zero.
     needs_zero: bool,
     zeroed: bool,
+    /// The E-STOP latch ("E-STOP"): set by a setpoint with flag bit 1,
+    /// cleared only by reset E-STOP (7); enable is refused (6) while set.
+    latched: bool,
     refused: u32,
     rng: Rng,
     /// Frames for the console, in order.
@@ -258,6 +261,7 @@ impl Pack {
             stopping_since: now,
             needs_zero,
             zeroed: false,
+            latched: false,
             refused: 0,
             rng: Rng(seed ^ 0x5eed_0000 ^ u64::from(generation)),
             out: Vec::new(),
@@ -318,6 +322,12 @@ impl Pack {
         match message {
             Message::Setpoint(s) => {
                 self.last_feed = now;
+                if s.flags & ESTOP_LATCHED != 0 {
+                    self.latched = true;
+                    if self.state == PackState::Armed {
+                        self.stop(now);
+                    }
+                }
                 if self.state == PackState::Armed {
                     self.apply(&s);
                     self.last_applied = sequence;
@@ -362,6 +372,11 @@ impl Pack {
         use PackState::*;
         let Some(command) = tendon::link::protocol::command(code) else { return Reply::UnknownCommand };
         match (command, self.state) {
+            (Command::Enable, _) if self.latched => Reply::StopLatched,
+            (Command::ResetStop, _) => {
+                self.latched = false;
+                Reply::Accepted
+            }
             (Command::Enable, Idle) => {
                 if self.needs_zero && !self.zeroed {
                     return Reply::NotZeroed;
@@ -506,6 +521,7 @@ impl Pack {
                 time_us: now - self.booted,
                 last_setpoint: self.last_applied,
                 state: self.state,
+                flags: u8::from(self.latched),
                 spindle_rpm: 0,
                 refused: self.refused,
                 motors,
@@ -1290,6 +1306,7 @@ fn code_name(code: u8) -> &'static str {
         Some(Command::ClearFault) => "clear fault",
         Some(Command::SetZero) => "set zero",
         Some(Command::SetWatchdog) => "set watchdog",
+        Some(Command::ResetStop) => "reset E-STOP",
         None => "an unknown command",
     }
 }
