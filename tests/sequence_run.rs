@@ -162,3 +162,39 @@ fn stepping_stops_at_each_waypoint_and_a_failed_preflight_never_runs() {
     assert_eq!(state(&rig), RunState::Failed);
     assert!(rig.console.log.back().is_some_and(|(_, m)| m.contains("refused: the preflight failed")));
 }
+
+/// Issue 22 finding 5: pause mid-run, turn the tool in place (its tip stays
+/// put), resume: the resume was accepted on the tip alone and the move back
+/// onto the plan turned the tool back with the spindle running.
+#[test]
+fn resuming_checks_the_tools_turn_not_only_its_tip() {
+    let mut rig = loaded();
+    rig.act(Action::RunPause);
+    run(&mut rig, 4.0, |_| true);
+    rig.act(Action::RunPause); // pausing, slowed to rest
+    run(&mut rig, 2.0, |rig| state(rig) == RunState::Running);
+    assert!(matches!(state(&rig), RunState::Paused { halted: None }), "{:?}", state(&rig));
+    let arm = &rig.console.profile.arms[0].clone();
+    let before = tool_pose(arm, &rig.console.arms[0].measured.expect("measured").0);
+    // The left arm in pose mode, turned 2 deg four times about x: the tip stays.
+    while rig.console.arms[0].mode != tendon::ik::Mode::Pose {
+        rig.act(Action::CycleMode);
+    }
+    for _ in 0..4 {
+        rig.act(Action::RotXPlus);
+        run(&mut rig, 0.5, |_| true);
+    }
+    let after = tool_pose(arm, &rig.console.arms[0].measured.expect("measured").0);
+    let moved = (after.translation.vector - before.translation.vector).norm();
+    let turned = after.rotation.angle_to(&before.rotation).to_degrees();
+    // (Near full reach only the first turn is made; it is twice the tolerance.)
+    assert!(
+        moved < 1.0 && turned > 1.5,
+        "the tool moved {moved:.2} mm and turned {turned:.1} deg: {:?}",
+        rig.console.log
+    );
+    rig.act(Action::RunPause);
+    assert!(matches!(state(&rig), RunState::Paused { .. }), "resumed with the tool turned {turned:.1} deg");
+    let said = &rig.console.log.back().expect("a message").1;
+    assert!(said.contains("tool is turned") && said.contains("deg from the plan's"), "{said}");
+}

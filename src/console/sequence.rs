@@ -15,6 +15,12 @@ use std::sync::Arc;
 pub const OVERRIDES: [u32; 3] = [25, 50, 100];
 /// How far (mm) the measured tip may be from the plan when a run resumes.
 pub const RESUME_TOLERANCE: f64 = 1.0;
+/// How far the measured tool may be turned from the plan's when a run
+/// resumes, degrees: the move back onto the plan turns a running tool no more.
+pub const RESUME_ANGLE: f64 = 1.0;
+/// How far any cable may be from the plan's length when a run resumes, mm:
+/// the same tool pose by another shape of the sections is another arm.
+pub const RESUME_CABLE: f64 = 1.0;
 /// Measured tip samples kept for drawing.
 const TRAIL: usize = 4000;
 

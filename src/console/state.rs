@@ -15,7 +15,7 @@ use super::arming::{Arming, Ended, Event};
 use super::commands::Commands;
 pub use super::commands::{COMMAND_TIMEOUT, RESEND};
 use super::keymap::Keymap;
-use super::sequence::{OVERRIDES, RESUME_TOLERANCE, RunState, SequenceRun};
+use super::sequence::{OVERRIDES, RESUME_ANGLE, RESUME_CABLE, RESUME_TOLERANCE, RunState, SequenceRun};
 use crate::cables::{CableLengths, shape_from_lengths, straight_lengths};
 use crate::ik::{Mode, Settings, Target};
 use crate::kinematics::tool_pose;
@@ -1410,7 +1410,7 @@ impl Console {
                     format!("load it again ({key}) to plan it from here")
                 } else {
                     format!(
-                        "jog it back to within {RESUME_TOLERANCE} mm of the plan, step back ({}) or abort ({})",
+                        "jog it back onto the plan (within {RESUME_TOLERANCE} mm and {RESUME_ANGLE} deg), step back ({}) or abort ({})",
                         self.key(Action::StepBack),
                         self.key(Action::Abort)
                     )
@@ -1486,15 +1486,39 @@ impl Console {
         }
     }
 
-    /// Why arm `i`'s measured tip is not at `shape`'s, if it is not.
+    /// Why measured arm `i` is not where `shape` has it, if it is not: its
+    /// tool point, its tool's turn (the whole rotation, roll included) and
+    /// every cable, each against its own tolerance.
     fn off(&self, i: usize, shape: &ArmShape) -> Option<String> {
         let arm = &self.profile.arms[i];
         let Some((measured, _)) = self.arms[i].measured else {
             return Some(format!("the {} arm's position is not measured yet (no telemetry)", arm.name));
         };
-        let off = (tool_pose(arm, &measured).translation.vector - tool_pose(arm, shape).translation.vector).norm();
-        (off > RESUME_TOLERANCE).then(|| {
-            format!("the {} arm is {off:.1} mm from where the plan has it (at most {RESUME_TOLERANCE} mm)", arm.name)
+        let (at, plan) = (tool_pose(arm, &measured), tool_pose(arm, shape));
+        let off = (at.translation.vector - plan.translation.vector).norm();
+        if off > RESUME_TOLERANCE {
+            return Some(format!(
+                "the {} arm is {off:.1} mm from where the plan has it (at most {RESUME_TOLERANCE} mm)",
+                arm.name
+            ));
+        }
+        let turned = crate::math::deg(at.rotation.angle_to(&plan.rotation));
+        if turned > RESUME_ANGLE {
+            return Some(format!(
+                "the {} arm's tool is turned {turned:.1} deg from the plan's (at most {RESUME_ANGLE} deg)",
+                arm.name
+            ));
+        }
+        let (a, b) = (crate::cables::cable_lengths(arm, &measured), crate::cables::cable_lengths(arm, shape));
+        let (cable, most) =
+            (0..CABLES).map(|c| (c, (a[c] - b[c]).abs())).fold((0, 0.0), |m, x| if x.1 > m.1 { x } else { m });
+        (most > RESUME_CABLE).then(|| {
+            format!(
+                "the {} arm's cable {} is {most:.1} mm from the plan's length (at most {RESUME_CABLE} mm): the \
+                 sections are bent otherwise",
+                arm.name,
+                cable + 1
+            )
         })
     }
 
