@@ -125,7 +125,7 @@ async fn the_stop_key_in_the_prompt_stops_and_the_stop_is_recorded_at_once() {
     assert!(!c.armed() && c.prompt.is_none() && c.estop());
     // No frame has been drawn since: the message is in the recording already.
     let recorder = live.recorder.clone().expect("recording");
-    let said = c.log.back().map(|(_, m)| m.clone()).unwrap_or_default();
+    let said = c.log.back().map(|(_, m)| m.text.clone()).unwrap_or_default();
     assert!(said.starts_with("E-STOP"), "{said}");
     drop(c);
     // Killed now, the recording still has it: read what the writer has flushed.

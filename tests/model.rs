@@ -1056,7 +1056,7 @@ impl World {
         // What the console said on it (an acknowledgement says one line at most).
         let console = &self.driver.console;
         let new_lines: Vec<String> = if console.said > said {
-            console.log.back().map(|(_, m)| m.clone()).into_iter().collect()
+            console.log.back().map(|(_, m)| m.text.clone()).into_iter().collect()
         } else {
             Vec::new()
         };

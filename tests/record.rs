@@ -180,8 +180,11 @@ fn a_recording_cut_short_reads_to_its_last_complete_chunk() {
     };
     let recorder = Recorder::start(&file, about, QUEUE).expect("a recording");
     for i in 0..3000u32 {
-        recorder
-            .record(Record::Log(tendon::record::LogRecord { console_time_s: f64::from(i), text: format!("line {i}") }));
+        recorder.record(Record::Log(tendon::record::LogRecord {
+            console_time_s: f64::from(i),
+            text: format!("line {i}"),
+            severity: None,
+        }));
         if i == 1500 {
             // The writer closes a chunk every second.
             std::thread::sleep(Duration::from_millis(1300));
@@ -218,7 +221,11 @@ fn recorders_started_in_the_same_second_get_files_of_their_own() {
     for i in 0..5 {
         let path = tendon::record::new_session_path(&dir);
         let recorder = Recorder::start(&path, about(), QUEUE).expect("a new file");
-        recorder.record(Record::Log(tendon::record::LogRecord { console_time_s: 0.0, text: format!("session {i}") }));
+        recorder.record(Record::Log(tendon::record::LogRecord {
+            console_time_s: 0.0,
+            text: format!("session {i}"),
+            severity: None,
+        }));
         recorder.finish();
         paths.push(path);
     }

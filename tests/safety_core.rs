@@ -98,7 +98,7 @@ impl Bench {
     }
 
     fn said(&self) -> Vec<String> {
-        self.console.log.iter().map(|(_, m)| m.clone()).collect()
+        self.console.log.iter().map(|(_, m)| m.text.clone()).collect()
     }
 }
 
@@ -248,4 +248,30 @@ fn a_restarted_pack_is_said_and_arming_waits_for_a_set_zero() {
     b.act(Action::Arm);
     b.run(0.05);
     assert!(b.console.armed(), "{:?}", b.said());
+}
+
+/// Finding 12: severity was guessed from the words in three places ("fault
+/// cleared" drawn red and listed as a fault, "E-STOP reset" a fault, the
+/// E-STOP itself plain). It is given where the words are made.
+#[test]
+fn every_message_carries_the_severity_it_was_said_with() {
+    use tendon::console::said::Severity;
+    let mut b = Bench::new();
+    let last = |b: &Bench| b.console.log.back().map(|(_, m)| (m.severity, m.text.clone())).expect("a message");
+    b.act(Action::Stop);
+    assert_eq!(last(&b).0, Severity::Fault, "{:?}", last(&b));
+    b.act(Action::Arm);
+    assert_eq!(last(&b).0, Severity::Warning, "{:?}", last(&b));
+    b.act(Action::ResetStop);
+    assert_eq!(last(&b).0, Severity::Info, "{:?}", last(&b));
+    b.run(0.3);
+    b.pack.inject(0, tendon::link::protocol::errors::FOLLOWING);
+    b.run(0.2);
+    assert!(
+        b.console.log.iter().any(|(_, m)| m.starts_with("the pack reports a fault") && m.severity == Severity::Fault)
+    );
+    b.act(Action::ClearFault);
+    b.run(0.05);
+    let (severity, text) = last(&b);
+    assert!(text.starts_with("fault cleared") && severity == Severity::Info, "{text} ({severity:?})");
 }

@@ -10,6 +10,7 @@ pub mod keymap;
 pub mod metronome;
 pub mod replay;
 pub mod run;
+pub mod said;
 pub mod sequence;
 pub mod state;
 pub mod tools;

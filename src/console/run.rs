@@ -251,7 +251,7 @@ pub fn run(options: Options) -> anyhow::Result<()> {
     };
     console.log_path = options.log_path.as_ref().map(|p| p.display().to_string());
     if options.key.is_unauthenticated() && !matches!(options.address, Address::Mock) {
-        console.say(
+        console.warn(
             "the link is unauthenticated (no --key): anyone on this machine or line could send frames; \
              make a key with `tendon keygen FILE` and give it to both ends",
         );
@@ -266,7 +266,8 @@ pub fn run(options: Options) -> anyhow::Result<()> {
         match Recorder::start(path, session, crate::record::QUEUE) {
             Ok(r) => Some(Arc::new(r)),
             Err(e) => {
-                console.say(format!("not recording: cannot create {}: {e}; the robot runs unrecorded", path.display()));
+                console
+                    .warn(format!("not recording: cannot create {}: {e}; the robot runs unrecorded", path.display()));
                 None
             }
         }
@@ -278,7 +279,7 @@ pub fn run(options: Options) -> anyhow::Result<()> {
         if let Some(a) = viewer.address()
             && !a.ip().is_loopback()
         {
-            console.say(format!("the live view listens on {a}: anyone who reaches it can watch the robot"));
+            console.warn(format!("the live view listens on {a}: anyone who reaches it can watch the robot"));
         }
         console.viewer = Some(viewer.view());
         Some(Arc::new(viewer))
@@ -287,7 +288,7 @@ pub fn run(options: Options) -> anyhow::Result<()> {
     };
     if let Some(lowered) = &options.lowered {
         tracing::warn!(baud = lowered.baud, asked_hz = lowered.asked, rate_hz = lowered.rate, "{lowered}");
-        console.say(lowered.to_string());
+        console.warn(lowered.to_string());
     }
     let settings = Settings {
         period: Duration::from_secs_f64(1.0 / options.rate_hz),
@@ -698,7 +699,7 @@ impl Controller {
         self.console.link.limits_differ = differ;
         tracing::info!(session = ?self.link.session(), limits_differ = differ, "session started");
         if differ {
-            self.console.say(
+            self.console.warn(
                 "the pack enforces other limits than this console's profile: arming is refused; \
                  give the pack and the console the same profile file",
             );
@@ -713,7 +714,7 @@ impl Controller {
             Ok(None) => {}
             Err(e) => {
                 tracing::warn!(error = %e, "command not sent");
-                self.console.say(format!("command not sent: {e}; check the link"));
+                self.console.warn(format!("command not sent: {e}; check the link"));
             }
         }
     }
@@ -744,7 +745,7 @@ impl Controller {
             if self.explained & (1 << i) == 0 && self.link.stats.errors.get(*name).is_some_and(|&n| n > 0) {
                 self.explained |= 1 << i;
                 tracing::warn!(refusal = name, "the link's two ends do not match");
-                self.console.say(*what);
+                self.console.warn(*what);
             }
         }
     }

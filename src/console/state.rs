@@ -15,6 +15,7 @@ use super::arming::{Arming, Ended, Event};
 use super::commands::Commands;
 pub use super::commands::{COMMAND_TIMEOUT, RESEND};
 use super::keymap::Keymap;
+use super::said::{Said, Severity};
 use super::sequence::{OVERRIDES, RESUME_ANGLE, RESUME_CABLE, RESUME_TOLERANCE, RunState, SequenceRun};
 use crate::cables::{CableLengths, shape_from_lengths, straight_lengths};
 use crate::ik::{Mode, Settings, Target};
@@ -248,7 +249,7 @@ pub struct Console {
     /// Where diagnostics go, for the help screen.
     pub log_path: Option<String>,
     /// (seconds since start, message).
-    pub log: VecDeque<(f64, String)>,
+    pub log: VecDeque<(f64, Said)>,
     /// Stream time, s.
     pub now: f64,
     /// Motor positions being commanded, counts (motors 1-19), as on the wire.
@@ -280,7 +281,7 @@ pub struct Console {
     pub too_small: bool,
     /// The answer to the latest key that the log need not keep (a step size,
     /// a jog under way), with its stream time.
-    pub answer: Option<(f64, String)>,
+    pub answer: Option<(f64, Said)>,
     /// The message log, full screen, while open: how many lines up from the newest.
     pub log_view: Option<usize>,
     /// What a replay shows of itself: its recorded plan and run, its keys.
@@ -471,15 +472,36 @@ impl Console {
     }
 
     /// Add a line to the operator's message log, and to the recording now.
+    /// An answer, a question, progress.
     pub fn say(&mut self, message: impl Into<String>) {
-        let message = message.into();
+        self.tell(Severity::Info, message);
+    }
+
+    /// Something refused, or to be looked at; nothing stopped.
+    pub fn warn(&mut self, message: impl Into<String>) {
+        self.tell(Severity::Warning, message);
+    }
+
+    /// The robot stopped, halted or disarmed by something but the operator's
+    /// own disarm, or a fault.
+    pub fn alarm(&mut self, message: impl Into<String>) {
+        self.tell(Severity::Fault, message);
+    }
+
+    /// Add a line to the operator's message log, and to the recording now.
+    pub fn tell(&mut self, severity: Severity, message: impl Into<String>) {
+        let said = Said::new(severity, message);
         if let Some(r) = &self.recorder {
-            r.record(Record::Log(LogRecord { console_time_s: self.now, text: message.clone() }));
+            r.record(Record::Log(LogRecord {
+                console_time_s: self.now,
+                text: said.text.clone(),
+                severity: Some(severity),
+            }));
         }
         if self.log.len() == LOG {
             self.log.pop_front();
         }
-        self.log.push_back((self.now, message));
+        self.log.push_back((self.now, said));
         self.said += 1;
         self.answer = None;
     }
@@ -487,16 +509,22 @@ impl Console {
     /// Answer a key on the bottom line without keeping it in the log (the
     /// recording has the key itself).
     pub fn reply(&mut self, message: impl Into<String>) {
-        self.answer = Some((self.now, message.into()));
+        self.answer = Some((self.now, Said::new(Severity::Info, message)));
         self.said += 1;
     }
 
-    /// The bottom line's text and its stream time: the newest of the latest
-    /// answer and the latest message.
-    pub fn last_word(&self) -> Option<(f64, &str)> {
+    /// The same, for a key that was refused.
+    pub fn refuse(&mut self, message: impl Into<String>) {
+        self.answer = Some((self.now, Said::new(Severity::Warning, message)));
+        self.said += 1;
+    }
+
+    /// The bottom line's message and its stream time: the newest of the
+    /// latest answer and the latest message.
+    pub fn last_word(&self) -> Option<(f64, &Said)> {
         match (&self.answer, self.log.back()) {
-            (Some((t, m)), _) => Some((*t, m.as_str())),
-            (None, Some((t, m))) => Some((*t, m.as_str())),
+            (Some((t, m)), _) => Some((*t, m)),
+            (None, Some((t, m))) => Some((*t, m)),
             (None, None) => None,
         }
     }
@@ -682,7 +710,7 @@ impl Console {
         };
         let always = matches!(action, Action::Stop | Action::Quit);
         if self.too_small && !always {
-            self.reply(format!(
+            self.refuse(format!(
                 "refused: the terminal is too small to show what \"{}\" would do; make it at least {}x{} (only \
                  stop and quit work until then)",
                 action.help(),
@@ -694,7 +722,7 @@ impl Console {
         if self.help && !always && action != Action::Help {
             // The help covers the screen: a key closes it and does nothing else.
             self.help = false;
-            self.reply(format!("help closed; \"{}\" was not done: press its key again", action.help()));
+            self.refuse(format!("help closed; \"{}\" was not done: press its key again", action.help()));
             return Vec::new();
         }
         if self.log_view.is_some() && !always {
@@ -706,7 +734,7 @@ impl Console {
                 self.prompt = None;
                 self.help = false;
                 self.transit(Event::Stop);
-                self.say(format!(
+                self.alarm(format!(
                     "E-STOP: every motor quick-stopped, the console disarmed; it stays latched until you reset it \
                      ({}), and nothing moves until you arm again",
                     self.key(Action::ResetStop)
@@ -743,7 +771,7 @@ impl Console {
             }
             Action::LoadPath => {
                 if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running && !r.pausing) {
-                    self.say("refused: a sequence is running; pause or abort it first");
+                    self.warn("refused: a sequence is running; pause or abort it first");
                 } else if let Some(run) = self.started_run().filter(|_| !confirmed) {
                     self.ask(Action::LoadPath, format!("load another sequence: the paused run of {run} is dropped"));
                 } else {
@@ -794,7 +822,7 @@ impl Console {
                         let mode = self.arms[i].mode;
                         self.reply(format!("jogging the {name} arm ({}, {} mode)", arm.tool.name(), mode.name()));
                     }
-                    None => self.reply(format!("this robot has no {name} arm")),
+                    None => self.refuse(format!("this robot has no {name} arm")),
                 }
             }
             Action::ToggleFrame => {
@@ -852,7 +880,7 @@ impl Console {
             },
             Action::SetZero => {
                 if self.arming.wants_armed() {
-                    self.say(format!("refused: set zero needs the pack disarmed ({})", self.key(Action::Disarm)));
+                    self.warn(format!("refused: set zero needs the pack disarmed ({})", self.key(Action::Disarm)));
                 } else if !confirmed {
                     let what = self.zero_consequence();
                     self.ask(Action::SetZero, what);
@@ -925,7 +953,7 @@ impl Console {
             Action::JogZPlus | Action::RotZPlus => Some((offset + 10).min(last)),
             Action::JogZMinus | Action::RotZMinus => Some(offset.saturating_sub(10)),
             _ => {
-                self.reply(format!(
+                self.refuse(format!(
                     "the message log is open, and \"{}\" was not done: {} closes it",
                     action.help(),
                     self.key(Action::Messages)
@@ -938,13 +966,13 @@ impl Console {
     /// Actions that move the robot or its tools: only while it may move.
     fn act_on_robot(&mut self, action: Action) -> Vec<Effect> {
         if let Some(reason) = self.blocked() {
-            self.say(format!("refused: {reason}"));
+            self.warn(format!("refused: {reason}"));
             return Vec::new();
         }
         let running = self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running);
         let sequence_key = matches!(action, Action::RunPause | Action::StepForward | Action::StepBack);
         if running && !sequence_key {
-            self.say(format!(
+            self.warn(format!(
                 "refused: a sequence is running; pause ({}) or abort ({}) first",
                 self.key(Action::RunPause),
                 self.key(Action::Abort)
@@ -957,7 +985,7 @@ impl Console {
             Action::GripperClose => self.grip(true),
             Action::SpindleToggle => {
                 if self.profile.spindle.is_none() {
-                    self.say("refused: this robot's profile has no spindle");
+                    self.warn("refused: this robot's profile has no spindle");
                 } else {
                     self.spindle_on = !self.spindle_on;
                     let rpm = self.spindle_rpm;
@@ -991,28 +1019,28 @@ impl Console {
     /// Arm the pack where the motors are, if they are where they may be.
     fn arm(&mut self) -> Vec<Effect> {
         if self.estop() {
-            self.say(format!(
+            self.warn(format!(
                 "cannot arm: the E-STOP is latched; reset it ({}) once it is safe, then arm",
                 self.key(Action::ResetStop)
             ));
             return Vec::new();
         }
         if self.link_lost {
-            self.say("cannot arm: the link is lost");
+            self.warn("cannot arm: the link is lost");
             return Vec::new();
         }
         if self.arming.wants_armed() {
             // Arming again must not re-seat the stream on the measured
             // positions, which lag a moving arm: that would be a jump.
-            self.say("already armed");
+            self.warn("already armed");
             return Vec::new();
         }
         let Some(t) = self.pack else {
-            self.say("cannot arm: no telemetry from the pack yet; check the link panel");
+            self.warn("cannot arm: no telemetry from the pack yet; check the link panel");
             return Vec::new();
         };
         if self.link.limits_differ {
-            self.say(
+            self.warn(
                 "cannot arm: the pack enforces other limits than this console's profile (its welcome's digest \
                  differs); give both the same profile file",
             );
@@ -1021,21 +1049,21 @@ impl Console {
         match t.state {
             PackState::Fault => {
                 let key = self.key(Action::ClearFault).to_string();
-                self.say(format!("cannot arm: the pack is in fault; clear it ({key}) once the cause is gone"));
+                self.warn(format!("cannot arm: the pack is in fault; clear it ({key}) once the cause is gone"));
                 return Vec::new();
             }
             PackState::Stopping => {
-                self.say("cannot arm: the pack is still stopping; wait until it reports IDLE");
+                self.warn("cannot arm: the pack is still stopping; wait until it reports IDLE");
                 return Vec::new();
             }
             PackState::Idle | PackState::Armed => {}
         }
         if let Some(why) = self.outside_travel(&t) {
-            self.say(format!("cannot arm: {why}"));
+            self.warn(format!("cannot arm: {why}"));
             return Vec::new();
         }
         if let Some((mm, id)) = self.restarted {
-            self.say(format!(
+            self.warn(format!(
                 "cannot arm: the pack restarted and its motors read up to {mm:.1} mm from where they were (motor \
                  {id}); straighten the arms, set zero ({} twice), then arm",
                 self.key(Action::SetZero)
@@ -1098,7 +1126,7 @@ impl Console {
     fn grip(&mut self, close: bool) {
         self.gripper_closed = close;
         let Some(g) = &self.profile.gripper else {
-            self.say("refused: this robot's profile has no gripper");
+            self.warn("refused: this robot's profile has no gripper");
             return;
         };
         let Some(m) = self.profile.motor(g.motor) else { return };
@@ -1116,7 +1144,7 @@ impl Console {
     fn intend(&mut self, intent: Intent) -> Vec<Effect> {
         if self.in_flight.is_some() {
             if self.intents.len() >= INTENTS {
-                self.say("refused: jogs are coming faster than they can be solved; wait for the arm");
+                self.warn("refused: jogs are coming faster than they can be solved; wait for the arm");
             } else {
                 self.intents.push_back(intent);
             }
@@ -1135,7 +1163,7 @@ impl Console {
                 Some(target) => {
                     let state = &self.arms[arm];
                     if let Some(why) = self.free_turn(state.mode, &state.target, &target) {
-                        self.say(why);
+                        self.warn(why);
                         return Vec::new();
                     }
                     let obstacle = self.other(arm).map(|i| self.arms[i].shape);
@@ -1199,7 +1227,7 @@ impl Console {
         match outcome.result {
             Err(why) => {
                 let what = if outcome.solved.is_some() { "step" } else { "move" };
-                self.say(format!("{what} refused: {why}"));
+                self.warn(format!("{what} refused: {why}"));
                 if matches!(intent, Intent::Transit { .. }) {
                     // The run cannot start from here: its clock must not go on.
                     self.intents.retain(|i| !matches!(i, Intent::Transit { .. }));
@@ -1208,7 +1236,7 @@ impl Console {
             }
             Ok((shape, target, mut mv)) => {
                 if let Some(shortfall) = &outcome.shortfall {
-                    self.say(format!("step made as far as it goes, {shortfall}"));
+                    self.warn(format!("step made as far as it goes, {shortfall}"));
                 } else if let Intent::Jog { arm, action, step, .. } = intent {
                     let name = &self.profile.arms[arm].name;
                     self.reply(format!("{name} arm: {} under way", jog_words(action, step)));
@@ -1242,7 +1270,7 @@ impl Console {
     fn resume_intent(&mut self, intent: Intent) -> Vec<Effect> {
         if let Some(why) = self.blocked() {
             self.intents.clear();
-            self.say(format!("refused: {why}"));
+            self.warn(format!("refused: {why}"));
             return Vec::new();
         }
         self.intend(intent)
@@ -1326,7 +1354,7 @@ impl Console {
     ) {
         if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running && !r.pausing) {
             // Planned while the run was paused, answered after it was resumed.
-            self.say(format!(
+            self.warn(format!(
                 "not loaded: {path} was planned while a sequence was paused, and it is running again; pause or \
                  abort it ({} or {}), then load the file again",
                 self.key(Action::RunPause),
@@ -1338,15 +1366,15 @@ impl Console {
             && matches!(run.state, RunState::Paused { .. })
         {
             let dropped = run.path.clone();
-            self.say(format!("the paused run of {dropped} is dropped"));
+            self.warn(format!("the paused run of {dropped} is dropped"));
         }
         match result {
-            Err(why) => self.say(format!("cannot load {path}: {why}")),
+            Err(why) => self.warn(format!("cannot load {path}: {why}")),
             Ok((sequence, plan)) => {
                 match plan.failures.first() {
                     Some(f) => {
                         let fix = self.preflight_fix(from_home_passes);
-                        self.say(format!("preflight FAILED, the sequence will not run: {f}; {fix}"))
+                        self.warn(format!("preflight FAILED, the sequence will not run: {f}; {fix}"))
                     }
                     None => self.say(format!(
                         "loaded {path}: preflight passed, {} waypoints, {:.1} s; {} runs, {} steps",
@@ -1370,12 +1398,12 @@ impl Console {
         self.refresh_measured();
         let key = self.key(Action::LoadPath).to_string();
         let Some(run) = &self.sequence else {
-            self.say(format!("no sequence loaded: press {key} to load one"));
+            self.warn(format!("no sequence loaded: press {key} to load one"));
             return Vec::new();
         };
         if let Some(f) = run.plan.failures.first() {
             let why = format!("refused: the preflight failed ({f}); {}", self.preflight_fix(run.from_home_passes));
-            self.say(why);
+            self.warn(why);
             return Vec::new();
         }
         let state = run.state.clone();
@@ -1388,14 +1416,14 @@ impl Console {
             return Vec::new();
         }
         if self.in_flight.is_some() || self.arms.iter().any(ArmState::in_motion) {
-            self.say("refused: an arm is still moving; wait until it has arrived");
+            self.warn("refused: an arm is still moving; wait until it has arrived");
             return Vec::new();
         }
         // Where the plan has each arm now, and whether the measured arm is there.
         let places: Vec<(usize, ArmShape)> = match &state {
             RunState::Finished | RunState::Aborted => {
                 let how = if state == RunState::Aborted { "was aborted" } else { "has finished" };
-                self.say(format!("the sequence {how}; load it again ({key}) to run it again"));
+                self.warn(format!("the sequence {how}; load it again ({key}) to run it again"));
                 return Vec::new();
             }
             RunState::Ready => run.start.iter().copied().enumerate().collect(),
@@ -1415,7 +1443,7 @@ impl Console {
                         self.key(Action::Abort)
                     )
                 };
-                self.say(format!("refused: {why}; {fix}"));
+                self.warn(format!("refused: {why}; {fix}"));
                 return Vec::new();
             }
         }
@@ -1532,7 +1560,7 @@ impl Console {
             run.rate = 0.0;
             run.pausing = false;
             let stage = run.place(&self.profile, run.clock).map_or(0, |p| p.stage + 1);
-            self.say(format!(
+            self.alarm(format!(
                 "sequence halted at stage {stage}: {why}; resuming checks the arm is where the plan expects"
             ));
         }
@@ -1615,7 +1643,7 @@ impl Console {
             self.halt("the pack reports a fault");
             self.transit(Event::Pack { state: t.state });
             let key = self.key(Action::ClearFault);
-            self.say(format!(
+            self.alarm(format!(
                 "the pack reports a fault: {}; clear it ({key}) once the cause is gone",
                 faulted_motors(&self.profile, &t)
             ));
@@ -1629,7 +1657,7 @@ impl Console {
                 self.say("armed: nothing moves until you jog, home or run");
             } else if let Some(Ended::PackLeft(state)) = does.ended {
                 let key = self.key(Action::Arm);
-                self.say(format!(
+                self.alarm(format!(
                     "DISARMED: the pack reports {} on its own; the console has disarmed too; arm again ({key}) \
                      when ready",
                     state_name(state)
@@ -1646,7 +1674,7 @@ impl Console {
             && self.now - self.reset_at > RESET_SEEN
             && self.transit(Event::PackLatched).ended.is_some()
         {
-            self.say(format!(
+            self.alarm(format!(
                 "the pack's E-STOP is latched (from before this console started, or an earlier session): it stays \
                  latched here too; reset it ({}) once it is safe, then arm ({})",
                 self.key(Action::ResetStop),
@@ -1665,7 +1693,7 @@ impl Console {
             && !self.commands.awaits(Command::Disable)
         {
             self.unwanted_stop_at = self.now;
-            self.say("the pack reports ARMED but the console is not armed: quick-stopping the pack");
+            self.alarm("the pack reports ARMED but the console is not armed: quick-stopping the pack");
             let stop = self.command(Command::QuickStop, 0);
             self.outgoing.push(stop);
         }
@@ -1702,7 +1730,7 @@ impl Console {
         } else {
             String::new()
         };
-        self.say(format!(
+        self.warn(format!(
             "the pack restarted (its clock began again): its motors read up to {mm:.1} mm from where they were \
              (motor {id}); check the arms{zero}"
         ));
@@ -1844,14 +1872,14 @@ impl Console {
             }
             Reply::StopLatched => "its E-STOP is latched; reset it (shift-r) once it is safe, then arm",
         };
-        self.say(format!("the pack refused {name}: {why}"));
+        self.warn(format!("the pack refused {name}: {why}"));
     }
 
     pub fn lost(&mut self) {
         self.halt("the link is lost");
         self.commands.clear();
         if !self.link_lost {
-            self.say(
+            self.alarm(
                 "link lost: the console has disarmed, sent a quick-stop and stopped feeding the pack's watchdog, \
                  so the pack stops within its watchdog time either way",
             );
@@ -1871,7 +1899,7 @@ impl Console {
     fn expire(&mut self) {
         if self.transit(Event::Tick { now: self.now }).ended == Some(Ended::ArmTimedOut) {
             let state = self.pack.as_ref().map_or("nothing", |t| state_name(t.state));
-            self.say(format!(
+            self.warn(format!(
                 "not armed: the pack still reports {state} {ARM_GRACE} s after the enable; check its power and the \
                  link, then arm again ({})",
                 self.key(Action::Arm)
@@ -1880,7 +1908,7 @@ impl Console {
         if let Some(late) = self.commands.expired(self.now) {
             let armed = self.arming.wants_armed();
             self.transit(Event::LinkFault);
-            self.say(format!(
+            self.alarm(format!(
                 "the pack did not acknowledge {} in {COMMAND_TIMEOUT} s: frames are being lost; {}check the link",
                 command_name(late),
                 if armed { "the console has disarmed; " } else { "" }
@@ -1965,7 +1993,7 @@ impl Console {
                 self.commanded = before;
                 self.halt("the stream's speed guard tripped");
                 self.transit(Event::Guard);
-                self.say(format!(
+                self.alarm(format!(
                     "STOPPED by the stream's speed guard: motor {id} was to move {step:.0} counts in {:.1} ms, more \
                      than its speed limit allows; the console has disarmed; report this as a defect",
                     dt * 1e3

@@ -10,6 +10,7 @@ mod replay;
 
 use super::action::Action;
 use super::keymap::Keymap;
+use super::said::{Said, Severity};
 pub use super::state::MIN_SIZE;
 use super::state::{Console, JogFrame, Panel, STEPS};
 use super::tools::{GripperState, SpindleState};
@@ -443,13 +444,12 @@ fn log_screen(frame: &mut Frame, area: Rect, console: &Console, keymap: &Keymap,
     frame.render_widget(Paragraph::new(shown).block(block), area);
 }
 
-fn message_style(message: &str, theme: &Theme) -> Style {
-    if message.starts_with("STOP") || message.contains("fault") || message.contains("lost") {
-        theme.fault()
-    } else if message.contains("refused") || message.starts_with("cannot") {
-        theme.warn()
-    } else {
-        Style::new()
+/// A message's colour, from the severity it was said with.
+fn message_style(message: &Said, theme: &Theme) -> Style {
+    match message.severity {
+        Severity::Fault => theme.fault(),
+        Severity::Warning => theme.warn(),
+        Severity::Info => Style::new(),
     }
 }
 
@@ -1020,10 +1020,10 @@ fn help_box(frame: &mut Frame, area: Rect, entries: &[(String, &str)], title: St
 }
 
 /// One message of the log, whole: wrapped under its time.
-fn logged(t: f64, message: &str, width: usize, theme: &Theme) -> Vec<Line<'static>> {
+fn logged(t: f64, message: &Said, width: usize, theme: &Theme) -> Vec<Line<'static>> {
     let style = message_style(message, theme);
     let options = wrapping(width).subsequent_indent("            ");
-    textwrap::wrap(&format!("{t:8.1} s  {message}"), options)
+    textwrap::wrap(&format!("{t:8.1} s  {}", message.text), options)
         .into_iter()
         .map(|row| Line::styled(row.into_owned(), style))
         .collect()

@@ -101,6 +101,11 @@ pub struct LogRecord {
     /// Seconds since the console started, as its message log shows.
     pub console_time_s: f64,
     pub text: String,
+    /// As the console said it: `info`, `warning` or `fault`. Absent in
+    /// recordings made before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(with = "crate::console::said::Severity")]
+    pub severity: Option<crate::console::said::Severity>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, schemars::JsonSchema)]

@@ -11,6 +11,7 @@ use super::chunks::{Decoded, map_chunks};
 use super::read::{ReadError, parse};
 use super::{Record, topic};
 use crate::cables::{CableLengths, shape_from_lengths, straight_lengths};
+use crate::console::said::Severity;
 use crate::kinematics::tool_pose;
 use crate::link::protocol::MOTORS;
 use crate::math::Vec3;
@@ -243,11 +244,13 @@ impl Fold {
                 if let Some(run) = &mut self.open {
                     run.log(at, &text);
                 }
-                if text.contains("refused") || text.starts_with("cannot") || text.contains("FAILED") {
+                // As the console said it; a recording older than that, from its words.
+                let severity = l.severity.unwrap_or_else(|| Severity::of_old_words(&text));
+                if severity == Severity::Warning {
                     r.refusals.push(Event { time_s: at, what: text });
                 } else if text.starts_with("the pack reports a fault") {
                     // Already listed, with its motors, from the telemetry.
-                } else if text.contains("fault") || text.contains("STOP") || text.contains("halted") {
+                } else if severity == Severity::Fault {
                     r.faults.push(Event { time_s: at, what: text });
                 }
             }

@@ -79,7 +79,7 @@ pub struct ViewSample {
     /// Messages said so far, and those said after the `since` the sample was
     /// taken with: (console time, s; text).
     pub said: u64,
-    pub messages: Vec<(f64, String)>,
+    pub messages: Vec<(f64, crate::console::said::Said)>,
 }
 
 impl ViewSample {

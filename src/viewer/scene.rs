@@ -11,6 +11,7 @@
 use super::sample::{PlanSource, ViewSample};
 use super::{Kind, ViewMessage, topic};
 use crate::cables::{CableLengths, shape_from_lengths, straight_lengths};
+use crate::console::said::Severity;
 use crate::kinematics::{body, disks, forward, section_pose};
 use crate::link::protocol::MOTORS;
 use crate::math::{Pose, Rotation, Vec3};
@@ -621,19 +622,17 @@ impl Scene {
         // Messages said since the last sample, as the viewer's log.
         let fresh = usize::try_from(s.said.saturating_sub(self.said)).unwrap_or(usize::MAX).min(s.messages.len());
         self.said = s.said;
-        for (_, text) in &s.messages[s.messages.len() - fresh..] {
-            let lower = text.to_lowercase();
-            let level = if lower.contains("stop") || lower.contains("fault") {
-                log::Level::Error
-            } else if lower.starts_with("cannot") || lower.contains("refused") || lower.contains("not ") {
-                log::Level::Warning
-            } else {
-                log::Level::Info
+        for (_, said) in &s.messages[s.messages.len() - fresh..] {
+            // The level the console said it with.
+            let level = match said.severity {
+                Severity::Fault => log::Level::Error,
+                Severity::Warning => log::Level::Warning,
+                Severity::Info => log::Level::Info,
             };
             let message = Log {
                 timestamp: timestamp(t),
                 level: level as i32,
-                message: text.clone(),
+                message: said.text.clone(),
                 name: "tendon console".into(),
                 ..Log::default()
             };

@@ -32,7 +32,8 @@ pub fn plan() -> Record {
 }
 
 fn light(ns: impl Fn(f64) -> u64) -> Vec<(u64, Record)> {
-    let log = |t: f64, text: &str| (ns(t), Record::Log(LogRecord { console_time_s: t, text: text.into() }));
+    let log =
+        |t: f64, text: &str| (ns(t), Record::Log(LogRecord { console_time_s: t, text: text.into(), severity: None }));
     let mut records = vec![
         log(ARMED_AT, "armed: nothing moves until you jog, home or run"),
         (ns(PLANNED_AT), plan()),

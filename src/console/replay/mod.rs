@@ -10,6 +10,7 @@ pub mod keys;
 
 use super::arming::Arming;
 use super::keymap::Keymap;
+use super::said::Severity;
 use super::state::Console;
 use super::view::{Theme, draw};
 use crate::cables::shape_from_lengths;
@@ -340,7 +341,7 @@ impl Replay {
                         })
                         .collect(),
                     Err(e) => {
-                        console.say(format!("replay: {e}; skipped"));
+                        console.warn(format!("replay: {e}; skipped"));
                         Vec::new()
                     }
                 }
@@ -430,7 +431,8 @@ impl Replay {
                 } else if l.text.starts_with("E-STOP:") {
                     console.arming = Arming::Stopped;
                 }
-                console.say(l.text.clone())
+                let severity = l.severity.unwrap_or_else(|| Severity::of_old_words(&l.text));
+                console.tell(severity, l.text.clone())
             }
             Record::Action(a) => console.say(format!("operator pressed {} ({})", a.key, a.action)),
             Record::Link(l) => {
