@@ -8,6 +8,7 @@
 pub mod cables;
 pub mod cli;
 pub mod console;
+pub mod diagnostics;
 pub mod dynamixel;
 pub mod ik;
 pub mod kinematics;

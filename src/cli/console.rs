@@ -188,6 +188,10 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
         Some((path, Err(e))) => println!("not recorded: {} cannot be read ({e})", path.display()),
         None => println!("not recorded (--no-record)"),
     }
+    let dropped = crate::diagnostics::dropped();
+    if dropped > 0 {
+        println!("{}", crate::diagnostics::dropped_words(dropped));
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -15,7 +15,6 @@ mod plan;
 mod recording;
 mod report;
 
-use anyhow::Context;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -87,9 +86,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let is_console = matches!(cli.command, None | Some(Command::Console(_)));
     // The console owns the terminal, so its diagnostics always go to a file.
     let log = cli.log.clone().or_else(|| if is_console { console::default_log() } else { None });
-    if let Some(path) = &log {
-        start_log(path)?;
-    }
+    // Kept to the end: dropping it flushes the log (and says what was dropped).
+    let _diagnostics = log.as_deref().map(crate::diagnostics::to_file).transpose()?;
     // The defaults come from the flags' own declarations: the same parse with none given.
     let defaults = Cli::try_parse_from(["tendon"]).map(|d| d.console).ok();
     if cli.command.is_some() && defaults.as_ref() != Some(&cli.console) {
@@ -121,19 +119,4 @@ pub(crate) fn out(text: &str) -> std::io::Result<()> {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         other => other,
     }
-}
-
-fn start_log(path: &std::path::Path) -> anyhow::Result<()> {
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(path)
-        .with_context(|| format!("cannot open log file {}", path.display()))?;
-    tracing_subscriber::fmt()
-        .with_writer(std::sync::Mutex::new(file))
-        .with_ansi(false)
-        .with_max_level(tracing::Level::DEBUG)
-        .try_init()
-        .map_err(|e| anyhow::anyhow!("cannot start logging: {e}"))?;
-    Ok(())
 }

@@ -12,7 +12,7 @@ use super::action::Action;
 use super::keymap::{Key, Keymap};
 use super::state::{Console, Effect, PromptKey};
 use super::view::{Theme, draw};
-use crate::link::protocol::Message;
+use crate::link::protocol::{Command, Message};
 use crate::link::transport::{Address, Link};
 use crate::motion::job::Outcome;
 use crate::path::{ListOptions, Plan, Planner, Sequence};
@@ -64,6 +64,8 @@ pub const SNAPSHOT_RATE_STILL: f64 = 5.0;
 const MAX_DT: f64 = 0.01;
 /// Frames taken from the link at most per tick.
 const FRAMES_PER_TICK: usize = 32;
+/// Diagnostics dropped are said at most this often.
+const DROPPED_EVERY: Duration = Duration::from_secs(10);
 /// A snapshot older than this means the stream has stalled.
 pub const STALLED: Duration = Duration::from_millis(500);
 
@@ -506,6 +508,11 @@ pub struct Controller {
     limits: [u8; 8],
     /// The mismatches already explained to the operator, one bit each.
     explained: u8,
+    /// The key whose action is logged and recorded once its effects are sent.
+    pending_record: Option<(Action, String)>,
+    /// Diagnostic lines dropped (the log cannot keep up) as last said, and when.
+    dropped_said: usize,
+    dropped_at: Option<Instant>,
 }
 
 impl Controller {
@@ -528,6 +535,9 @@ impl Controller {
             view: None,
             limits,
             explained: 0,
+            pending_record: None,
+            dropped_said: 0,
+            dropped_at: None,
             console,
             link,
             settings,
@@ -590,7 +600,7 @@ impl Controller {
 
     async fn input(&mut self, input: Input) {
         let effects = match input {
-            Input::Key(key) => self.key(&key),
+            Input::Key(key) => self.key(&key).await,
             Input::Resize(width, height) => {
                 self.console.resize(width, height);
                 Vec::new()
@@ -607,12 +617,16 @@ impl Controller {
             }
         };
         self.effects(effects).await;
+        // Logged and recorded once what it asked for is on the wire.
+        if let Some((action, key)) = self.pending_record.take() {
+            self.record_action(action, key);
+        }
     }
 
     /// A key: the file prompt's text while it is open (there a stop key that
     /// is not a character, and ctrl-c, act), else its binding. An unbound
     /// ctrl-c quits at once, whatever would ask first: it is nobody's stray key.
-    fn key(&mut self, key: &KeyEvent) -> Vec<Effect> {
+    async fn key(&mut self, key: &KeyEvent) -> Vec<Effect> {
         if key.kind == KeyEventKind::Release {
             return Vec::new();
         }
@@ -620,7 +634,7 @@ impl Controller {
         let action = keymap.action(key);
         let name = Key::from_event(key).map_or_else(String::new, |k| k.to_string());
         if action.is_none() && ctrl_c(key) {
-            self.record_action(Action::Quit, name);
+            self.pending_record = Some((Action::Quit, name));
             return self.console.quit();
         }
         if self.console.prompt.is_some() {
@@ -629,7 +643,7 @@ impl Controller {
             let typed = Key::from_event(key).is_some_and(|k| k.is_printable());
             let other_stop = keymap.keys_for(Action::Stop).iter().any(|k| !k.is_printable());
             if action == Some(Action::Stop) && !(typed && other_stop) {
-                return self.act(Action::Stop, name);
+                return self.act(Action::Stop, name).await;
             }
             let edit = match key.code {
                 KeyCode::Enter => Some(PromptKey::Enter),
@@ -641,14 +655,27 @@ impl Controller {
             return edit.map_or_else(Vec::new, |e| self.console.prompt_key(e));
         }
         match action {
-            Some(action) => self.act(action, name),
+            Some(action) => self.act(action, name).await,
             None => Vec::new(),
         }
     }
 
-    fn act(&mut self, action: Action, key: String) -> Vec<Effect> {
-        self.record_action(action, key);
+    async fn act(&mut self, action: Action, key: String) -> Vec<Effect> {
+        if action == Action::Stop {
+            self.quick_stop_now().await;
+        }
+        self.pending_record = Some((action, key));
         self.console.act(action)
+    }
+
+    /// The E-stop's frame, first: before the console's own stop (which
+    /// sends its quick-stop again, resent until acknowledged), and before
+    /// anything about it is logged or recorded. A second quick-stop changes
+    /// nothing at the pack.
+    async fn quick_stop_now(&mut self) {
+        if let Err(e) = self.link.send(Message::command(Command::QuickStop, 0)).await {
+            self.console.say(format!("quick-stop not sent: {e}; check the link, the pack's watchdog stops it"));
+        }
     }
 
     fn record_action(&self, action: Action, key: String) {
@@ -715,9 +742,10 @@ impl Controller {
 
     /// Quick-stop every motor and disarm, for an exit the operator did not ask for.
     async fn stop(&mut self, why: &str) {
-        tracing::warn!(why, "stopping the robot");
+        self.quick_stop_now().await;
         let effects = self.console.act(Action::Stop);
         self.effects(effects).await;
+        tracing::warn!(why, "stopped the robot");
     }
 
     /// Refusals that mean the two ends do not match, said once each: they
@@ -843,6 +871,7 @@ impl Controller {
             }
         }
         self.was_lost = lost;
+        self.say_dropped();
         self.offer_view(now);
         let busy = self.console.busy();
         if busy != self.realtime {
@@ -857,6 +886,16 @@ impl Controller {
         if news || self.last_publish.elapsed().as_secs_f64() >= 1.0 / rate {
             self.record_run();
             self.snapshot();
+        }
+    }
+
+    /// Diagnostics dropped since last said, at most every `DROPPED_EVERY`.
+    fn say_dropped(&mut self) {
+        let dropped = crate::diagnostics::dropped();
+        if dropped > self.dropped_said && self.dropped_at.is_none_or(|t| t.elapsed() >= DROPPED_EVERY) {
+            self.dropped_said = dropped;
+            self.dropped_at = Some(Instant::now());
+            self.console.say(crate::diagnostics::dropped_words(dropped));
         }
     }
 
