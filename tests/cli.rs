@@ -155,6 +155,15 @@ fn the_console_without_a_terminal_says_what_to_do() {
     let o = tendon(&["--log", log_arg, "console", "--timeout-ms", "0"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("--timeout-ms 0: give a link timeout"), "{}", stderr(&o));
+    // Issue 22, finding 9: a link timeout beyond five times the pack's 100 ms
+    // watchdog is refused (10 s was taken: a run went on that long with only
+    // the way back lost); 500 ms is the most, and the message says why.
+    let o = tendon(&["--log", log_arg, "console", "--timeout-ms", "501"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("--timeout-ms 501: give a link timeout from 20 to 500 ms") && e.contains("watchdog"), "{e}");
+    let o = tendon(&["--log", log_arg, "console", "--timeout-ms", "500"]);
+    assert!(stderr(&o).contains("the console needs a terminal"), "500 ms is taken: {}", stderr(&o));
     let keymap = temp_file("bad-keys.toml", "name = \"x\"\n[bindings]\n\"space\" = \"stop\"\n\"q\" = \"fly\"\n");
     let o = tendon(&["--log", log_arg, "console", "--keymap", keymap.to_str().expect("utf-8 temp dir")]);
     assert_eq!(o.status.code(), Some(1));

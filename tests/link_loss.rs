@@ -4,12 +4,12 @@
 
 mod common;
 
-use common::live::Live;
+use common::live::{CutFile, Live};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tendon::link::auth::{Key, Signer};
-use tendon::link::protocol::{Message, PackState, decode, encode, errors};
+use tendon::link::protocol::{Frame, MOTION_ENABLED, Message, PackState, Setpoint, decode, encode, errors};
 use tendon::link::transport::{Channel, Link};
 use tendon::pack::{Pack, PackConfig};
 use tendon::profile::Profile;
@@ -22,6 +22,8 @@ struct OneWay {
     back: Arc<AtomicBool>,
     commands: Arc<AtomicBool>,
     stop: Arc<AtomicBool>,
+    /// Every setpoint that reached the pack, in order.
+    setpoints: Arc<Mutex<Vec<Setpoint>>>,
 }
 
 impl OneWay {
@@ -30,7 +32,8 @@ impl OneWay {
         let back = Arc::new(AtomicBool::new(true));
         let commands = Arc::new(AtomicBool::new(true));
         let stop = Arc::new(AtomicBool::new(false));
-        let (p, b, c, s) = (pack.clone(), back.clone(), commands.clone(), stop.clone());
+        let setpoints = Arc::new(Mutex::new(Vec::new()));
+        let (p, b, c, s, heard) = (pack.clone(), back.clone(), commands.clone(), stop.clone(), setpoints.clone());
         std::thread::spawn(move || {
             let signer = Signer::unauthenticated();
             let start = Instant::now();
@@ -40,8 +43,13 @@ impl OneWay {
                 let mut out = Vec::new();
                 let Ok(mut pack) = p.lock() else { return };
                 while let Ok(bytes) = channel.rx.try_recv() {
-                    let is_command =
-                        matches!(decode(&bytes, &signer), Ok(f) if matches!(f.message, Message::Command { .. }));
+                    let decoded = decode(&bytes, &signer).ok();
+                    if let Some(Frame { message: Message::Setpoint(s), .. }) = &decoded
+                        && let Ok(mut heard) = heard.lock()
+                    {
+                        heard.push(*s);
+                    }
+                    let is_command = matches!(decoded, Some(f) if matches!(f.message, Message::Command { .. }));
                     if is_command && !c.load(Ordering::Relaxed) {
                         continue;
                     }
@@ -61,7 +69,7 @@ impl OneWay {
                 }
             }
         });
-        OneWay { pack, back, commands, stop }
+        OneWay { pack, back, commands, stop, setpoints }
     }
 
     fn state(&self) -> PackState {
@@ -119,6 +127,43 @@ async fn a_link_lost_on_the_way_back_stops_feeding_the_watchdog() {
     let watchdog =
         pack.pack.lock().map(|p| p.bus.axes.iter().all(|a| a.errors & errors::WATCHDOG != 0)).unwrap_or(false);
     assert!(watchdog, "every motor carries its watchdog bit");
+    live.quit().await;
+}
+
+/// Issue 22, finding 9: with only the way back lost, the pack's watchdog is
+/// fed by the setpoints, and on main the run went on until the link counted
+/// as lost (the whole link timeout, up to 10 s then). Motion now holds once
+/// the telemetry is older than the pack's watchdog time (100 ms, stream time
+/// on the setpoints), and the stream says hold until the link counts as lost.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_only_the_way_back_lost_the_arm_stops_advancing_within_the_watchdog_time() {
+    let (mut live, pack) = armed().await;
+    let cut = CutFile::new("one-way");
+    live.load(&cut.0).await;
+    live.char('r');
+    live.until("the run under way", 10.0, |c| c.sequence.as_ref().is_some_and(|r| r.clock > 1.0)).await;
+    pack.back.store(false, Ordering::Relaxed);
+    // Every telemetry frame the console took answered a setpoint up to this one.
+    let cut_at = pack.setpoints.lock().expect("setpoints").last().map(|s| s.time_us).expect("setpoints came");
+    live.until("the link lost", 5.0, |c| c.link_lost).await;
+    let wire = pack.setpoints.lock().expect("setpoints").clone();
+    let advanced = |w: &[Setpoint]| w[1].flags & MOTION_ENABLED != 0 && w[1].positions != w[0].positions;
+    let before: Vec<&[Setpoint]> =
+        wire.windows(2).filter(|w| w[1].time_us + 100_000 >= cut_at && w[1].time_us <= cut_at).collect();
+    assert!(before.iter().any(|w| advanced(w)), "the arm was not moving when the way back was lost");
+    let last = wire.windows(2).filter(|w| w[1].time_us > cut_at && advanced(w)).map(|w| w[1].time_us).next_back();
+    let went_on_ms = last.map_or(0.0, |t| (t - cut_at) as f64 / 1e3);
+    // 100 ms, and a tick or two for the last frame that came.
+    assert!(
+        went_on_ms <= 105.0,
+        "the arm went on advancing for {went_on_ms:.1} ms of stream time after the way back was lost"
+    );
+    let held = wire.iter().filter(|s| s.time_us > cut_at && s.flags & MOTION_ENABLED == 0).count();
+    assert!(held > 50, "{held} holds sent before the link counted as lost");
+    let log = live.console().log.clone();
+    let holding = log.iter().position(|(_, m)| m.starts_with("HOLDING: no telemetry for"));
+    let lost = log.iter().position(|(_, m)| m.starts_with("link lost"));
+    assert!(holding.is_some() && holding < lost, "the console says why it holds, before the link is lost: {log:?}");
     live.quit().await;
 }
 

@@ -46,7 +46,9 @@ pub struct ConsoleArgs {
     /// Without one only a pack on this machine or a serial line is allowed.
     #[arg(long, value_name = "FILE")]
     pub key: Option<PathBuf>,
-    /// Milliseconds without telemetry before the link counts as lost.
+    /// Milliseconds without telemetry before the link counts as lost (20 to
+    /// 500: at most five times the pack's 100 ms watchdog). Motion holds
+    /// already when the telemetry is 100 ms old.
     #[arg(long, value_name = "MS", default_value_t = 250)]
     pub timeout_ms: u64,
     #[command(flatten)]
@@ -134,8 +136,13 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
         anyhow::bail!("--rate {}: give a setpoint rate from 10 to 2000 per second", args.rate);
     }
     let (rate_hz, lowered) = setpoint_rate(&address, args.rate)?;
-    if !(20..=10_000).contains(&args.timeout_ms) {
-        anyhow::bail!("--timeout-ms {}: give a link timeout from 20 to 10000 ms", args.timeout_ms);
+    let most = crate::console::state::freshness::MAX_LINK_TIMEOUT_MS;
+    if !(20..=most).contains(&args.timeout_ms) {
+        anyhow::bail!(
+            "--timeout-ms {}: give a link timeout from 20 to {most} ms (at most five times the pack's 100 ms \
+             watchdog: with only the way back lost the pack runs on until then)",
+            args.timeout_ms
+        );
     }
     let udp = match &address {
         Address::Udp(host) => Some(host.as_str()),

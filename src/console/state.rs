@@ -9,6 +9,8 @@
 //! pack reports ARMED, and whenever it is not armed the goal of every arm is
 //! where the arm is measured to be.
 
+pub mod freshness;
+
 use super::action::Action;
 use super::keymap::Keymap;
 use super::sequence::{OVERRIDES, RESUME_TOLERANCE, RunState, SequenceRun};
@@ -318,6 +320,10 @@ pub struct Console {
     clock_accel: f64,
     /// Whether the last setpoint enabled motion.
     was_moving: bool,
+    /// Stream time of the latest telemetry, and whether motion holds because
+    /// it is too old (`freshness`).
+    heard_at: f64,
+    stale_hold: bool,
 }
 
 /// What a jog key does: along (or about, `turn`) axis 0, 1 or 2 (x, y, z), in
@@ -453,6 +459,8 @@ impl Console {
             last_fit: f64::NEG_INFINITY,
             clock_accel,
             was_moving: false,
+            heard_at: f64::NEG_INFINITY,
+            stale_hold: false,
         };
         if let Ok(keymap) = Keymap::builtin() {
             console.use_keymap(&keymap);
@@ -1527,6 +1535,7 @@ impl Console {
         let was = self.pack.as_ref().map(|p| p.state);
         self.link_lost = false;
         self.pack = Some(t);
+        self.heard_at = self.now;
         self.current_rms.update(&t);
         if t.state == PackState::Fault && was != Some(PackState::Fault) {
             self.halt("the pack reports a fault");
@@ -1810,7 +1819,7 @@ impl Console {
     pub fn setpoint(&mut self, dt: f64) -> Setpoint {
         self.now += dt;
         self.expire();
-        let moving = self.may_move();
+        let moving = self.telemetry_fresh() && self.may_move();
         if moving {
             self.follow_sequence(dt);
             self.follow_moves();
