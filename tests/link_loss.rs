@@ -167,6 +167,42 @@ async fn with_only_the_way_back_lost_the_arm_stops_advancing_within_the_watchdog
     live.quit().await;
 }
 
+/// Issue 22, idle CPU: disarmed and still, with nothing to answer, the
+/// stream holds at 50 a second (docs/protocol.md, "What the console does");
+/// from the enable on, at its full rate (1 kHz here), before the pack arms.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_stream_holds_at_50_a_second_while_idle_and_runs_at_full_rate_from_the_enable() {
+    let (console_end, pack_end) = Channel::pair();
+    let pack = OneWay::start(pack_end);
+    let mut live = Live::start(Link::channel(console_end, &Key::unauthenticated()), 1000.0, None);
+    live.until("telemetry", 5.0, |c| c.pack.is_some()).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let count = |pack: &OneWay| pack.setpoints.lock().map(|s| s.len()).unwrap_or(0);
+    let (before, at) = (count(&pack), Instant::now());
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let idle = (count(&pack) - before) as f64 / at.elapsed().as_secs_f64();
+    assert!((30.0..=70.0).contains(&idle), "{idle:.0} setpoints a second while idle");
+    live.char('A');
+    live.until("armed", 5.0, |c| c.armed).await;
+    let (before, at) = (count(&pack), Instant::now());
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let armed = (count(&pack) - before) as f64 / at.elapsed().as_secs_f64();
+    assert!(armed > 600.0, "{armed:.0} setpoints a second while armed");
+    // The stream was at full rate before the pack armed (from the enable),
+    // and stayed there: the last idle gap between setpoints comes before the
+    // first enabled one.
+    let wire = pack.setpoints.lock().expect("setpoints").clone();
+    let armed_at = wire.iter().position(|s| s.flags & MOTION_ENABLED != 0).expect("an enabled setpoint");
+    let gaps: Vec<u64> = wire.windows(2).map(|w| w[1].time_us - w[0].time_us).collect();
+    let last_idle = gaps.iter().rposition(|&g| g >= 15_000).expect("idle gaps");
+    assert!(
+        last_idle + 1 < armed_at,
+        "the stream was still idle when the pack armed: {:?}",
+        &gaps[last_idle.saturating_sub(3)..]
+    );
+    live.quit().await;
+}
+
 /// A stop whose quick-stop is lost, resent and lost again until the console
 /// gives up on it, leaves a pack armed that the console no longer is: the
 /// console goes on stopping it (at most once a second) until it is down.

@@ -34,6 +34,22 @@ impl Metronome {
         }
     }
 
+    /// A new period, from now: the next tick comes one `period` after this.
+    pub fn set_period(&mut self, period: Duration) {
+        #[cfg(target_os = "linux")]
+        if let Some(timer) = &self.timer {
+            use nix::sys::time::TimeSpec;
+            use nix::sys::timerfd::{Expiration, TimerSetTimeFlags};
+            let interval = Expiration::Interval(TimeSpec::from_duration(period));
+            if timer.get_ref().0.set(interval, TimerSetTimeFlags::empty()).is_err() {
+                self.timer = None;
+            }
+        }
+        let start = tokio::time::Instant::now() + period;
+        self.fallback = tokio::time::interval_at(start, period);
+        self.fallback.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    }
+
     /// Whether the precise clock is running (not the fallback).
     pub fn precise(&self) -> bool {
         #[cfg(target_os = "linux")]

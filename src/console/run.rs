@@ -62,6 +62,11 @@ pub const SNAPSHOT_RATE_STILL: f64 = 5.0;
 /// The longest interval one setpoint may cover: after a stall the stream
 /// resumes at its rate limit, it does not catch up in one jump.
 const MAX_DT: f64 = 0.01;
+/// The stream's period while the console is idle (disarmed and still, with
+/// nothing to answer: `Console::idle`), and the longest interval one of its
+/// ticks covers (nothing moves then, and the console's clock keeps time).
+pub const IDLE_PERIOD: Duration = Duration::from_millis(20);
+const IDLE_MAX_DT: f64 = 0.05;
 /// Frames taken from the link at most per tick.
 const FRAMES_PER_TICK: usize = 32;
 /// Diagnostics dropped are said at most this often.
@@ -501,6 +506,8 @@ pub struct Controller {
     published: (u64, bool, bool),
     /// Whether the stream's thread has asked to run real-time (while busy).
     realtime: bool,
+    /// Whether the stream runs at its idle period.
+    slow: bool,
     stats_at: Instant,
     was_lost: bool,
     failures: u64,
@@ -552,9 +559,22 @@ impl Controller {
             last_input: now,
             published: (0, false, false),
             realtime: false,
+            slow: false,
             stats_at: now,
             was_lost: false,
             failures: 0,
+        }
+    }
+
+    /// The stream's period: the idle one while the console is idle (and its
+    /// own is shorter), else its own, from the moment anything is sent to
+    /// answer or to move (an enable included).
+    fn pace(&mut self, tick: &mut super::metronome::Metronome) {
+        let slow = self.console.idle() && IDLE_PERIOD > self.settings.period;
+        if slow != self.slow {
+            self.slow = slow;
+            tick.set_period(if slow { IDLE_PERIOD } else { self.settings.period });
+            tracing::debug!(idle = slow, "stream period");
         }
     }
 
@@ -575,6 +595,7 @@ impl Controller {
                             self.last_input = Instant::now();
                         }
                         self.input(input).await;
+                        self.pace(&mut tick);
                         self.inputs += u64::from(external);
                         self.snapshot();
                         if self.quit {
@@ -589,7 +610,10 @@ impl Controller {
                         break;
                     }
                 },
-                _ = tick.tick() => self.tick().await,
+                _ = tick.tick() => {
+                    self.tick().await;
+                    self.pace(&mut tick);
+                }
             }
         }
         if let Some(r) = &self.recorder {
@@ -797,7 +821,7 @@ impl Controller {
     /// the commands due again, and now and then the statistics and a snapshot.
     async fn tick(&mut self) {
         let now = Instant::now();
-        let dt = (now - self.last_tick).as_secs_f64().min(MAX_DT);
+        let dt = (now - self.last_tick).as_secs_f64().min(if self.slow { IDLE_MAX_DT } else { MAX_DT });
         self.last_tick = now;
         // Telemetry is taken here, not woken for: every frame that has come.
         // At most a few frames' worth a tick: a peer flooding the link cannot

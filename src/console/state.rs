@@ -10,6 +10,7 @@
 //! where the arm is measured to be.
 
 pub mod freshness;
+mod pace;
 
 use super::action::Action;
 use super::keymap::Keymap;
