@@ -128,7 +128,9 @@ impl SequenceRun {
             rate: 0.0,
             pausing: false,
             next_event: 0,
-            tracking: Tracking::default(),
+            // Its whole length now: the stream's tick pushes onto it, and
+            // allocates nothing (tests/alloc.rs).
+            tracking: Tracking { trail: std::collections::VecDeque::with_capacity(TRAIL), ..Tracking::default() },
         }
     }
 

@@ -89,6 +89,26 @@ impl Rig {
         }
     }
 
+    /// One 1 ms tick of `run`, with the console's two calls on the tick's
+    /// path made by `setpoint` and `telemetry` (a test can wrap them).
+    pub fn tick_with(
+        &mut self,
+        setpoint: impl FnOnce(&mut Console) -> Setpoint,
+        telemetry: impl FnOnce(&mut Console, Telemetry),
+    ) {
+        self.t += 0.001;
+        let s = setpoint(&mut self.console);
+        self.wire.push(s);
+        self.send(Message::Setpoint(s));
+        for m in self.console.take_outgoing() {
+            self.send(m);
+        }
+        self.pack.step(self.t);
+        if let Message::Telemetry(t) = self.pack.telemetry().message {
+            telemetry(&mut self.console, *t);
+        }
+    }
+
     /// `seconds` of a cut link: the console's setpoints never arrive and no
     /// telemetry comes back, while both go on running.
     pub fn silence(&mut self, seconds: f64) {
