@@ -185,19 +185,21 @@ pub fn run(args: &ConsoleArgs, log: Option<&Path>) -> anyhow::Result<ExitCode> {
         key,
         foxglove,
     })?;
-    // The terminal is plain again: say where the session went.
-    match record.as_deref().map(|p| (p, std::fs::metadata(p))) {
-        Some((path, Ok(meta))) => println!(
+    // The terminal is plain again: say where the session went. Not println:
+    // a terminal that hung up has no stdout, and the robot is stopped already.
+    let said = match record.as_deref().map(|p| (p, std::fs::metadata(p))) {
+        Some((path, Ok(meta))) => format!(
             "recorded to {} ({:.1} MB): `tendon replay {0}` shows it again, `tendon report {0}` sums it up",
             path.display(),
             meta.len() as f64 / 1e6
         ),
-        Some((path, Err(e))) => println!("not recorded: {} cannot be read ({e})", path.display()),
-        None => println!("not recorded (--no-record)"),
-    }
+        Some((path, Err(e))) => format!("not recorded: {} cannot be read ({e})", path.display()),
+        None => "not recorded (--no-record)".into(),
+    };
     let dropped = crate::diagnostics::dropped();
-    if dropped > 0 {
-        println!("{}", crate::diagnostics::dropped_words(dropped));
+    let dropped = if dropped > 0 { format!("\n{}", crate::diagnostics::dropped_words(dropped)) } else { String::new() };
+    if super::out(&format!("{said}{dropped}\n")).is_err() {
+        tracing::info!("the terminal has gone: {said}");
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -769,7 +769,7 @@ impl Controller {
         self.quick_stop_now().await;
         let effects = self.console.act(Action::Stop);
         self.effects(effects).await;
-        tracing::warn!(why, "stopped the robot");
+        tracing::warn!(why, "stopping the robot: quick-stop sent");
     }
 
     /// Refusals that mean the two ends do not match, said once each: they
