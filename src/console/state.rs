@@ -9,6 +9,9 @@
 //! pack reports ARMED, and whenever it is not armed the goal of every arm is
 //! where the arm is measured to be.
 
+pub mod freshness;
+mod pace;
+
 use super::action::Action;
 pub use super::arming::ARM_GRACE;
 use super::arming::{Arming, Ended, Event};
@@ -312,6 +315,10 @@ pub struct Console {
     clock_accel: f64,
     /// Whether the last setpoint enabled motion.
     was_moving: bool,
+    /// Stream time of the latest telemetry, and whether motion holds because
+    /// it is too old (`freshness`).
+    heard_at: f64,
+    stale_hold: bool,
 }
 
 /// What a jog key does: along (or about, `turn`) axis 0, 1 or 2 (x, y, z), in
@@ -447,6 +454,8 @@ impl Console {
             last_fit: f64::NEG_INFINITY,
             clock_accel,
             was_moving: false,
+            heard_at: f64::NEG_INFINITY,
+            stale_hold: false,
         };
         if let Ok(keymap) = Keymap::builtin() {
             console.use_keymap(&keymap);
@@ -1638,6 +1647,7 @@ impl Console {
         }
         self.link_lost = false;
         self.pack = Some(t);
+        self.heard_at = self.now;
         self.current_rms.update(&t);
         if t.state == PackState::Fault && was != Some(PackState::Fault) {
             self.halt("the pack reports a fault");
@@ -1964,7 +1974,7 @@ impl Console {
     pub fn setpoint(&mut self, dt: f64) -> Setpoint {
         self.now += dt;
         self.expire();
-        let moving = self.may_move();
+        let moving = self.telemetry_fresh() && self.may_move();
         if moving {
             self.follow_sequence(dt);
             self.follow_moves();
