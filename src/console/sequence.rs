@@ -86,6 +86,8 @@ pub struct SequenceRun {
     pub rate: f64,
     /// Asked to pause: the clock slows to rest, then the run is paused.
     pub pausing: bool,
+    /// Asked to abort while moving: it pauses, and then the run ends.
+    pub aborting: bool,
     /// Events already done.
     pub next_event: usize,
     pub tracking: Tracking,
@@ -127,6 +129,7 @@ impl SequenceRun {
             speed: OVERRIDES.len() - 1,
             rate: 0.0,
             pausing: false,
+            aborting: false,
             next_event: 0,
             tracking: Tracking::default(),
         }
@@ -232,13 +235,39 @@ impl SequenceRun {
             self.state = RunState::Finished;
             self.stop_at = None;
         } else if arrived || (next <= 0.0 && self.direction < 0.0) || (self.pausing && self.rate <= 0.0) {
-            self.state = RunState::Paused { halted: None };
+            self.state = if self.aborting { RunState::Aborted } else { RunState::Paused { halted: None } };
             self.stop_at = None;
             self.direction = 1.0;
             self.pausing = false;
             self.rate = 0.0;
         }
         acts
+    }
+
+    /// Abort the run: at rest it ends now (true); while its clock runs it
+    /// slows to rest like a pause, and ends there (`advance` ends it).
+    pub fn abort(&mut self) -> bool {
+        self.stop_at = None;
+        if self.state == RunState::Running && self.rate > 0.0 {
+            self.pausing = true;
+            self.aborting = true;
+            false
+        } else {
+            self.state = RunState::Aborted;
+            true
+        }
+    }
+
+    /// The first waypoint ahead at which the clock, slowing at `clock_accel`
+    /// from its rate now, can come to rest; `None` running backwards or past
+    /// the last.
+    pub fn next_stop(&self, clock_accel: f64) -> Option<f64> {
+        if self.direction < 0.0 {
+            return None;
+        }
+        // A tick's worth more than the braking distance.
+        let braking = self.rate * self.rate / (2.0 * clock_accel) * 1.05 + self.rate * 0.01;
+        self.waypoint_times().find(|&t| t > self.clock + braking + 1e-9)
     }
 
     /// Start (or resume) from rest.

@@ -19,7 +19,8 @@ use crate::link::protocol::{Command, MOTION_ENABLED, MOTORS, Message, PackState,
 use crate::link::stats::LinkStats;
 use crate::math::{Rotation, Vec3, rad};
 use crate::motion::job::{Goal, Job, Outcome};
-use crate::motion::ramp::Ramp;
+use crate::motion::guard::{Violation, WireGuard};
+use crate::motion::ramp::Glide;
 use crate::motion::{Counts, MARGIN, Move, counts_of};
 use crate::motors::arm_motors;
 use crate::path::{Act, Plan, Sequence};
@@ -224,7 +225,8 @@ struct Awaiting {
 /// The gripper's cable moving between open and closed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct GripperMove {
-    ramp: Ramp,
+    /// From `from`, and from the velocity it had there.
+    glide: Glide,
     start: f64,
     from: f64,
     to: f64,
@@ -316,8 +318,10 @@ pub struct Console {
     /// How fast a run's clock may change its rate, plan seconds per second
     /// per second: half of what the most demanding cable allows at its top speed.
     clock_accel: f64,
-    /// Whether the last setpoint enabled motion.
-    was_moving: bool,
+    /// The last check of every motion-enabled setpoint.
+    guard: WireGuard,
+    /// What the wire guard stopped, latched with the stop until it is reset.
+    pub wire_fault: Option<Violation>,
 }
 
 /// What a jog key does: along (or about, `turn`) axis 0, 1 or 2 (x, y, z), in
@@ -401,6 +405,7 @@ impl Console {
         let clock_accel = 0.5
             * MARGIN
             * profile.motors.iter().map(|m| m.accel_limit / m.speed_limit).fold(f64::INFINITY, f64::min).min(1e3);
+        let guard = WireGuard::new(&profile);
         let mut console = Console {
             profile,
             arms,
@@ -452,7 +457,8 @@ impl Console {
             gripper_move: None,
             last_fit: f64::NEG_INFINITY,
             clock_accel,
-            was_moving: false,
+            guard,
+            wire_fault: None,
         };
         if let Ok(keymap) = Keymap::builtin() {
             console.use_keymap(&keymap);
@@ -660,6 +666,7 @@ impl Console {
             Action::ResetStop => {
                 if self.estop {
                     self.estop = false;
+                    self.wire_fault = None;
                     self.settle();
                     self.say(format!(
                         "E-STOP reset: the console stays disarmed and nothing moves; arm ({}) to go on",
@@ -687,7 +694,9 @@ impl Console {
                 self.reply(format!("panel: {} (on a big terminal every panel shows at once)", self.panel.name()));
             }
             Action::LoadPath => {
-                if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running && !r.pausing) {
+                if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running && r.pausing) {
+                    self.say("refused: the run is still slowing to its pause; load once it has paused");
+                } else if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running) {
                     self.say("refused: a sequence is running; pause or abort it first");
                 } else if let Some(run) = self.started_run().filter(|_| !confirmed) {
                     self.ask(Action::LoadPath, format!("load another sequence: the paused run of {run} is dropped"));
@@ -718,17 +727,12 @@ impl Console {
                     );
                     return Vec::new();
                 }
-                if let Some(run) = &mut self.sequence {
-                    run.state = RunState::Aborted;
-                    run.stop_at = None;
+                // A running clock slows to rest first, like a pause.
+                if self.sequence.as_mut().is_some_and(|r| !r.abort()) {
+                    self.say("sequence aborting: slowing to rest within the cables' limits; the run ends there");
+                } else {
+                    self.aborted();
                 }
-                // The arms stay where they are and are jogged from there.
-                for (arm, state) in self.profile.arms.iter().zip(&mut self.arms) {
-                    state.target = Target::from_pose(&tool_pose(arm, &state.shape));
-                }
-                let spindle = if self.spindle_on { "; the spindle is off" } else { "" };
-                self.spindle_on = false;
-                self.say(format!("sequence aborted: the arms hold where they are, under manual jog{spindle}"));
             }
             Action::SelectLeft | Action::SelectRight => {
                 let name = if action == Action::SelectLeft { "left" } else { "right" };
@@ -810,6 +814,17 @@ impl Console {
             _ => return self.act_on_robot(action),
         }
         Vec::new()
+    }
+
+    /// The run has ended by an abort: the arms hold where they are.
+    fn aborted(&mut self) {
+        // The arms stay where they are and are jogged from there.
+        for (arm, state) in self.profile.arms.iter().zip(&mut self.arms) {
+            state.target = Target::from_pose(&tool_pose(arm, &state.shape));
+        }
+        let spindle = if self.spindle_on { "; the spindle is off" } else { "" };
+        self.spindle_on = false;
+        self.say(format!("sequence aborted: the arms hold where they are, under manual jog{spindle}"));
     }
 
     /// Quit now: the robot is stopped first.
@@ -1041,7 +1056,8 @@ impl Console {
         self.profile.spindle.as_ref().map_or(0.0, |s| s.max_rpm)
     }
 
-    /// Open or close the gripper: its cable ramps within its limits.
+    /// Open or close the gripper: its cable ramps within its limits, from
+    /// the velocity it has (a reversal slows down before it turns).
     fn grip(&mut self, close: bool) {
         self.gripper_closed = close;
         let Some(g) = &self.profile.gripper else {
@@ -1052,11 +1068,12 @@ impl Console {
         let index = usize::from(g.motor) - 1;
         let to = m.counts_within(if close { g.closed } else { g.open }) as f64;
         let from = self.position[index];
+        let v0 = self.gripper_move.map_or(0.0, |g| g.glide.at(self.now - g.start).1);
         let per_mm = m.counts_per_mm().abs();
-        let ramp = Ramp::new(to - from, MARGIN * m.speed_limit * per_mm, MARGIN * m.accel_limit * per_mm);
-        self.gripper_move = Some(GripperMove { ramp, start: self.now, from, to });
+        let glide = Glide::new(to - from, v0, MARGIN * m.speed_limit * per_mm, MARGIN * m.accel_limit * per_mm);
+        self.gripper_move = Some(GripperMove { glide, start: self.now, from, to });
         let (what, done) = if close { ("closing", "closed") } else { ("opening", "open") };
-        self.say(format!("gripper {what}: {done} in {:.1} s", ramp.duration()));
+        self.say(format!("gripper {what}: {done} in {:.1} s", glide.duration()));
     }
 
     /// Do `intent` now, or after the job being worked out.
@@ -1271,8 +1288,10 @@ impl Console {
         start: Vec<ArmShape>,
         from_home_passes: bool,
     ) {
-        if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running && !r.pausing) {
-            // Planned while the run was paused, answered after it was resumed.
+        if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running) {
+            // Planned while the run was paused, answered after it was resumed
+            // (or asked while it was still slowing to its pause): replacing it
+            // would stop its motion dead.
             self.say(format!(
                 "not loaded: {path} was planned while a sequence was paused, and it is running again; pause or \
                  abort it ({} or {}), then load the file again",
@@ -1328,11 +1347,18 @@ impl Console {
         let state = run.state.clone();
         if action == Action::RunPause && state == RunState::Running {
             let Some(run) = &mut self.sequence else { return Vec::new() };
+            if run.aborting {
+                self.say("refused: the run is aborting; it ends once it has slowed to rest");
+                return Vec::new();
+            }
             // Slowed to rest within the cables' acceleration, not stopped in a tick.
             run.pausing = !run.pausing;
             let what = if run.pausing { "sequence pausing" } else { "sequence going on" };
             self.say(what);
             return Vec::new();
+        }
+        if state == RunState::Running {
+            return self.step_while_running(action);
         }
         if self.in_flight.is_some() || self.arms.iter().any(ArmState::in_motion) {
             self.say("refused: an arm is still moving; wait until it has arrived");
@@ -1417,6 +1443,31 @@ impl Console {
         effects
     }
 
+    /// A step key while the run's clock runs: forwards, the run goes on at
+    /// its rate and pauses at the next waypoint it can come to rest at;
+    /// backwards it would have to stop first, so it is refused.
+    fn step_while_running(&mut self, action: Action) -> Vec<Effect> {
+        let pause = self.key(Action::RunPause).to_string();
+        let clock_accel = self.clock_accel;
+        let Some(run) = &mut self.sequence else { return Vec::new() };
+        if run.pausing {
+            self.say("refused: the run is slowing to its pause; step once it has paused");
+            return Vec::new();
+        }
+        if action == Action::StepBack || run.direction < 0.0 {
+            self.say(format!("refused: the run is moving; pause first ({pause}), then step"));
+            return Vec::new();
+        }
+        let Some(stop) = run.next_stop(clock_accel) else {
+            self.say(format!("refused: no waypoint ahead to pause at; pause ({pause}) or let it run to the end"));
+            return Vec::new();
+        };
+        run.stop_at = Some(stop);
+        let stage = run.place(&self.profile, stop).map_or(0, |p| p.stage + 1);
+        self.say(format!("the run goes on and pauses at the next waypoint (stage {stage}, {stop:.1} s into the plan)"));
+        Vec::new()
+    }
+
     /// The likely fix of a failed preflight, in words.
     pub fn preflight_fix(&self, from_home_passes: bool) -> String {
         let load = self.key(Action::LoadPath);
@@ -1450,14 +1501,17 @@ impl Console {
         if let Some(run) = &mut self.sequence
             && run.state == RunState::Running
         {
-            run.state = RunState::Paused { halted: Some(why.to_string()) };
+            run.state =
+                if run.aborting { RunState::Aborted } else { RunState::Paused { halted: Some(why.to_string()) } };
             run.stop_at = None;
             run.rate = 0.0;
             run.pausing = false;
             let stage = run.place(&self.profile, run.clock).map_or(0, |p| p.stage + 1);
-            self.say(format!(
-                "sequence halted at stage {stage}: {why}; resuming checks the arm is where the plan expects"
-            ));
+            self.say(if run.aborting {
+                format!("sequence aborted at stage {stage} on its way to rest: {why}")
+            } else {
+                format!("sequence halted at stage {stage}: {why}; resuming checks the arm is where the plan expects")
+            });
         }
     }
 
@@ -1476,6 +1530,7 @@ impl Console {
         let pausing = run.pausing;
         let acts = run.advance(dt, self.clock_accel);
         let paused = pausing && matches!(run.state, RunState::Paused { .. });
+        let aborted = run.state == RunState::Aborted;
         let place = run.place(&self.profile, run.clock);
         let finished = run.state == RunState::Finished;
         // A handle on the plan (no copy), so that the arms can be set while
@@ -1510,6 +1565,9 @@ impl Console {
         }
         if paused {
             self.say("sequence paused");
+        }
+        if aborted {
+            self.aborted();
         }
     }
 
@@ -1790,8 +1848,8 @@ impl Console {
         if let (Some(g), Some(gripper)) = (self.gripper_move, &self.profile.gripper) {
             let t = now - g.start;
             let index = usize::from(gripper.motor) - 1;
-            self.position[index] = g.from + (g.to - g.from).signum() * g.ramp.at(t);
-            if t >= g.ramp.duration() {
+            self.position[index] = g.from + g.glide.at(t).0;
+            if t >= g.glide.duration() {
                 self.position[index] = g.to;
                 self.gripper_move = None;
             }
@@ -1818,39 +1876,20 @@ impl Console {
             let why = self.blocked().unwrap_or_default();
             self.halt(&why);
         }
-        // The last guard: whatever the solver, the telemetry adopted at arming or
-        // a sequence asked for, no setpoint leaves a motor's travel ...
-        for m in &self.profile.motors {
-            let (low, high) = m.travel_counts();
-            let p = &mut self.position[usize::from(m.id) - 1];
-            *p = p.clamp(low as f64, high as f64);
-        }
+        // The last guard: whatever the solver, the telemetry adopted at arming,
+        // a run's plan or a defect asked for, no motion-enabled setpoint leaves
+        // a motor's travel, speed or acceleration; it halts, never clamps.
         let before = self.commanded;
-        self.round();
-        // ... nor moves a motor faster than its limit (and a count of rounding).
-        if moving && self.was_moving {
-            let tripped = self.profile.motors.iter().find_map(|m| {
-                let i = usize::from(m.id) - 1;
-                let most = m.speed_limit * m.counts_per_mm().abs() * dt + 1.0;
-                let step = f64::from(self.commanded[i]) - f64::from(before[i]);
-                (step.abs() > most).then_some((m.id, step))
-            });
-            if let Some((id, step)) = tripped {
+        if moving {
+            if let Err(v) = self.guard.check(dt, &self.position) {
+                self.guard_tripped(v);
                 self.commanded = before;
-                self.halt("the stream's speed guard tripped");
-                self.disarm();
-                self.say(format!(
-                    "STOPPED by the stream's speed guard: motor {id} was to move {step:.0} counts in {:.1} ms, more \
-                     than its speed limit allows; the console has disarmed; report this as a defect",
-                    dt * 1e3
-                ));
-                self.was_moving = false;
-                let stop = self.command(Command::QuickStop, 0);
-                self.outgoing.push(stop);
                 return self.hold_setpoint();
             }
+        } else {
+            self.guard.hold();
         }
-        self.was_moving = moving;
+        self.round();
         if !moving {
             return self.hold_setpoint();
         }
@@ -1861,6 +1900,24 @@ impl Console {
             spindle_rpm: rpm.round() as u16,
             flags: MOTION_ENABLED,
         }
+    }
+
+    /// The wire guard stopped a setpoint: nothing of it is sent, the pack is
+    /// quick-stopped, and the console disarms with its stop latched.
+    fn guard_tripped(&mut self, v: Violation) {
+        let words = v.words(&super::view::motor_label(&self.profile, v.motor));
+        self.halt("the wire guard stopped a setpoint");
+        self.disarm();
+        self.estop = true;
+        self.wire_fault = Some(v);
+        self.guard.hold();
+        self.say(format!(
+            "STOPPED by the wire guard: {words}; the console has disarmed and latched a stop; report this as a \
+             defect, then reset ({}) and arm",
+            self.key(Action::ResetStop)
+        ));
+        let stop = self.command(Command::QuickStop, 0);
+        self.outgoing.push(stop);
     }
 
     fn hold_setpoint(&self) -> Setpoint {

@@ -7,6 +7,7 @@
 //! Motor positions are carried in fractional counts and rounded only on the wire.
 
 pub mod check;
+pub mod guard;
 pub mod job;
 pub mod ramp;
 pub mod shortfall;

@@ -69,9 +69,90 @@ impl Ramp {
     }
 }
 
+/// A move over `distance` that starts at velocity `v0` (not from rest) and
+/// ends at rest, within `speed` and `accel`: speeding up, cruising and slowing
+/// down towards the goal; or, moving away from it or too fast to stop short
+/// of it, first slowing to rest at `accel`, then a rest-to-rest ramp back.
+/// Positive is towards the goal's side of the start; units are the caller's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Glide {
+    v0: f64,
+    /// (duration, acceleration) of each phase, in order; `phases` of them.
+    phase: [(f64, f64); 4],
+    phases: usize,
+    distance: f64,
+}
+
+impl Glide {
+    pub fn new(distance: f64, v0: f64, speed: f64, accel: f64) -> Glide {
+        let mut g = Glide { v0, phase: [(0.0, 0.0); 4], phases: 0, distance };
+        if !(speed > 0.0 && accel > 0.0 && distance.is_finite() && v0.is_finite()) {
+            return g;
+        }
+        // The direction of the goal, or of coming back to rest where the
+        // goal is here.
+        let s = if distance != 0.0 { distance.signum() } else { -v0.signum() };
+        let (d, u0) = (distance * s, v0 * s);
+        let stopping = u0 * u0 / (2.0 * accel);
+        if u0 < 0.0 || stopping > d {
+            // Slow to rest first (away from, or past, the goal), then back.
+            let t = u0.abs() / accel;
+            g.push(t, -u0.signum() * accel * s);
+            let at = u0 * t - 0.5 * u0.signum() * accel * t * t;
+            let rest = Ramp::new(d - at, speed, accel);
+            let back = (d - at).signum() * s;
+            g.push(rest.ramp, back * rest.accel);
+            g.push(rest.cruise, 0.0);
+            g.push(rest.ramp, -back * rest.accel);
+            return g;
+        }
+        // Towards the goal: up to a peak from u0, cruise, down to rest:
+        // (peak^2 - u0^2) / 2a + peak^2 / 2a = d.
+        let peak = (accel * d + 0.5 * u0 * u0).sqrt().min(speed).max(u0);
+        let up = (peak - u0) / accel;
+        let down = peak / accel;
+        let covered = (peak * peak - u0 * u0) / (2.0 * accel) + peak * peak / (2.0 * accel);
+        let cruise = if peak > 0.0 { ((d - covered) / peak).max(0.0) } else { 0.0 };
+        g.push(up, accel * s);
+        g.push(cruise, 0.0);
+        g.push(down, -accel * s);
+        g
+    }
+
+    fn push(&mut self, duration: f64, accel: f64) {
+        if duration > 0.0 && self.phases < self.phase.len() {
+            self.phase[self.phases] = (duration, accel);
+            self.phases += 1;
+        }
+    }
+
+    pub fn duration(&self) -> f64 {
+        self.phase[..self.phases].iter().map(|p| p.0).sum()
+    }
+
+    /// (distance from the start, velocity) `t` seconds after the start; at
+    /// and after the end, exactly the distance at rest.
+    pub fn at(&self, t: f64) -> (f64, f64) {
+        if t >= self.duration() {
+            return (self.distance, 0.0);
+        }
+        let (mut x, mut v, mut left) = (0.0, self.v0, t.max(0.0));
+        for &(duration, a) in &self.phase[..self.phases] {
+            let dt = left.min(duration);
+            x += v * dt + 0.5 * a * dt * dt;
+            v += a * dt;
+            left -= dt;
+            if left <= 0.0 {
+                break;
+            }
+        }
+        (x, v)
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::Ramp;
+    use super::{Glide, Ramp};
 
     #[test]
     fn a_long_move_cruises_at_its_speed_and_a_short_one_is_a_triangle() {
@@ -101,5 +182,35 @@ mod tests {
             last = x;
         }
         assert!((last - 3.7).abs() < 1e-12);
+    }
+
+    /// Sampled at 1 kHz: position continuous, speed and acceleration (second
+    /// differences) within the limits, ending exactly at the goal at rest.
+    fn within(g: &Glide, v0: f64, distance: f64, speed: f64, accel: f64) {
+        let dt = 1e-4;
+        let steps = (g.duration() / dt).ceil() as usize + 10;
+        let (mut last, mut last_v) = (0.0, v0);
+        for i in 1..=steps {
+            let (x, _) = g.at(i as f64 * dt);
+            let v = (x - last) / dt;
+            assert!(v.abs() <= speed.max(v0.abs()) * (1.0 + 1e-6) + 1e-6, "speed {v} at {i}");
+            assert!(((v - last_v) / dt).abs() <= accel * 1.01 + 1e-3, "accel {} at {i}", (v - last_v) / dt);
+            (last, last_v) = (x, v);
+        }
+        assert!((last - distance).abs() < 1e-12 && g.at(g.duration()).1 == 0.0);
+    }
+
+    #[test]
+    fn a_glide_from_a_moving_start_keeps_to_the_limits() {
+        // Towards the goal, slower than cruise; away from it (a reversal);
+        // towards it too fast to stop short (overshoot and back); from rest.
+        for (distance, v0) in [(10.0, 1.0), (-10.0, 1.9), (0.05, 1.9), (3.0, 0.0), (-0.2, -1.0), (0.0, 1.0)] {
+            let g = Glide::new(distance, v0, 2.0, 4.0);
+            within(&g, v0, distance, 2.0, 4.0);
+        }
+        // A reversal at speed v0 takes v0 / a to stop, then the whole way back.
+        let g = Glide::new(-10.0, 2.0, 2.0, 4.0);
+        let back = Ramp::new(10.0 + 0.5, 2.0, 4.0).duration();
+        assert!((g.duration() - (0.5 + back)).abs() < 1e-9);
     }
 }
