@@ -1507,7 +1507,8 @@ impl Console {
             run.rate = 0.0;
             run.pausing = false;
             let stage = run.place(&self.profile, run.clock).map_or(0, |p| p.stage + 1);
-            self.say(if run.aborting {
+            let aborting = run.aborting;
+            self.say(if aborting {
                 format!("sequence aborted at stage {stage} on its way to rest: {why}")
             } else {
                 format!("sequence halted at stage {stage}: {why}; resuming checks the arm is where the plan expects")

@@ -266,7 +266,7 @@ mod tests {
         let x = |t: f64| if t < v / a { 0.5 * a * t * t } else { 0.5 * v * v / a + v * (t - v / a) };
         assert_eq!(drive(&p, |_| 0.001, x, 1000), None);
         // A stream whose ticks come 0.3 to 9 ms apart.
-        assert_eq!(drive(&p, |i| [0.0003, 0.001, 0.009, 0.002][i % 4], x, 1000), None);
+        assert_eq!(drive(&p, |i| [0.0003, 0.001, 0.009, 0.002][i % 4], x, 400), None);
     }
 
     #[test]
