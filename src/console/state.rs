@@ -320,6 +320,8 @@ pub struct Console {
     clock_accel: f64,
     /// The last check of every motion-enabled setpoint.
     guard: WireGuard,
+    /// The measured cable lengths each arm's `measured` shape was fitted to.
+    fitted_from: Vec<Option<CableLengths>>,
     /// What the wire guard stopped, latched with the stop until it is reset.
     pub wire_fault: Option<Violation>,
 }
@@ -458,8 +460,10 @@ impl Console {
             last_fit: f64::NEG_INFINITY,
             clock_accel,
             guard,
+            fitted_from: Vec::new(),
             wire_fault: None,
         };
+        console.fitted_from = vec![None; console.arms.len()];
         if let Ok(keymap) = Keymap::builtin() {
             console.use_keymap(&keymap);
         }
@@ -1642,13 +1646,9 @@ impl Console {
         self.last_fit = self.now;
         let still = !self.armed && self.arming.is_none();
         for i in 0..self.arms.len() {
-            let Some(lengths) = self.measured_lengths(i) else { continue };
+            let Some(fit) = self.fit(i) else { continue };
             let arm = &self.profile.arms[i];
-            let state = &mut self.arms[i];
-            let guess = state.measured.map_or(state.shape, |(shape, _)| shape);
-            let fit = shape_from_lengths(arm, &lengths, &guess);
-            state.tip_speed.update(self.now, tool_pose(arm, &fit.0).translation.vector);
-            state.measured = Some(fit);
+            self.arms[i].tip_speed.update(self.now, tool_pose(arm, &fit).translation.vector);
             if still {
                 self.adopt_measured(i);
             }
@@ -1664,9 +1664,31 @@ impl Console {
         }
     }
 
+    /// Fit arm `i`'s shape to its measured cables now (warm-started from the
+    /// last fit).
+    fn fit(&mut self, i: usize) -> Option<ArmShape> {
+        let lengths = self.measured_lengths(i)?;
+        let arm = &self.profile.arms[i];
+        let state = &mut self.arms[i];
+        let guess = state.measured.map_or(state.shape, |(shape, _)| shape);
+        let fit = shape_from_lengths(arm, &lengths, &guess);
+        state.measured = Some(fit);
+        if let Some(f) = self.fitted_from.get_mut(i) {
+            *f = Some(lengths);
+        }
+        Some(fit.0)
+    }
+
     /// Arm `i`'s goal becomes its measured shape, unless every cable of the goal
-    /// is within the encoders' noise of what is measured.
+    /// is within the encoders' noise of what is measured. The shape is fitted
+    /// to the very telemetry whose counts the motors are then commanded to
+    /// (a fit up to 100 ms old would leave the first move an offset to fade
+    /// out from a shape the arm is not in).
     fn adopt_measured(&mut self, i: usize) {
+        let current = self.measured_lengths(i);
+        if current.is_some() && self.fitted_from.get(i).is_some_and(|f| *f != current) {
+            self.fit(i);
+        }
         let (Some((fit, _)), Some(t), Some(motors)) = (self.arms[i].measured, &self.pack, self.cable_motors.get(i))
         else {
             return;

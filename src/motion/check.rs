@@ -1,4 +1,5 @@
-//! The checks every sample of a move passes before the move starts: each
+//! The checks every sample of a move passes before the move starts, along the
+//! path it commands (its offset from where the motors are included): each
 //! section within its bending limit, each cable within its travel, the arm
 //! clear of every place the other arm will be while it moves, and, from the
 //! timed counts themselves, every cable within its speed and acceleration.
@@ -51,8 +52,21 @@ pub fn check_shape(
     other: Option<&Swept>,
     margin: f64,
 ) -> Result<(), String> {
+    check_commanded(arm, motors, shape, &(cable_lengths(arm, shape) - straight_lengths(arm)), other, margin)
+}
+
+/// Why the arm may not be commanded the cable changes `change` (mm from
+/// straight), which make `shape`, if it may not.
+pub fn check_commanded(
+    arm: &Arm,
+    motors: &[&Motor; CABLES],
+    shape: &ArmShape,
+    change: &CableLengths,
+    other: Option<&Swept>,
+    margin: f64,
+) -> Result<(), String> {
     bending(arm, shape)?;
-    travel(motors, &(cable_lengths(arm, shape) - straight_lengths(arm)))?;
+    travel(motors, change)?;
     if let Some(other) = other {
         let mine = body(arm, shape);
         let least = other.bodies.iter().map(|b| gap(&mine, b)).fold(f64::INFINITY, f64::min);
@@ -116,8 +130,10 @@ pub fn check_move(
     other: Option<&Swept>,
     margin: f64,
 ) -> Result<(), String> {
-    for shape in mv.shapes(arm, SPACING_MM) {
-        check_shape(arm, motors, &shape, other, margin)?;
+    // Along the path commanded: the offset from where the motors are to the
+    // move's first shape included.
+    for (shape, change) in mv.commanded(arm, SPACING_MM) {
+        check_commanded(arm, motors, &shape, &change, other, margin)?;
     }
     let duration = mv.duration();
     if duration <= 0.0 {

@@ -12,7 +12,7 @@ pub mod job;
 pub mod ramp;
 pub mod shortfall;
 
-use crate::cables::{CableLengths, cable_lengths, straight_lengths};
+use crate::cables::{CableLengths, cable_lengths, shape_from_lengths, straight_lengths};
 use crate::kinematics::tool_pose;
 use crate::path::plan::lerp;
 use crate::profile::{Arm, Motor};
@@ -45,6 +45,8 @@ pub struct Move {
     /// cables leaves over), faded out along the move so that it starts exactly
     /// where the motors are and ends exactly on `to`.
     pub offset: Counts,
+    /// The same offset in mm of cable.
+    offset_mm: Counts,
     /// The arm's straight cable lengths, kept for the stream.
     straight: CableLengths,
 }
@@ -105,7 +107,8 @@ impl Move {
         }
         let moves = first.iter().any(|&f| f > 1e-12) && speed.is_finite() && accel.is_finite();
         let ramp = if moves { Ramp::new(1.0, speed, accel) } else { Ramp::new(0.0, 0.0, 0.0) };
-        Move { from, to, start: 0.0, ramp, offset, straight }
+        let offset_mm = std::array::from_fn(|c| offset[c] / motors[c].counts_per_mm());
+        Move { from, to, start: 0.0, ramp, offset, offset_mm, straight }
     }
 
     pub fn duration(&self) -> f64 {
@@ -132,11 +135,38 @@ impl Move {
         std::array::from_fn(|c| on_line[c] + (1.0 - s) * self.offset[c])
     }
 
-    /// Shapes along the move, at most `spacing_mm` of tip travel apart, both
-    /// ends included.
+    /// Where the move commands the arm, at most `spacing_mm` of tip or cable
+    /// travel apart, both ends included: each sample's commanded cable
+    /// changes from straight (mm, the offset's fade included), and the shape
+    /// they make. While an offset is left, that is the shape fitted to the
+    /// commanded cables, not the line's: the first move after arming starts
+    /// where the motors are, which a stale or loose fit may put elsewhere.
+    pub fn commanded(&self, arm: &Arm, spacing_mm: f64) -> Vec<(ArmShape, CableLengths)> {
+        let offset = self.offset_mm.iter().fold(0.0f64, |m, o| m.max(o.abs()));
+        let n = along(arm, &self.from, &self.to, spacing_mm).max((offset / spacing_mm).ceil() as usize);
+        let mut guess = self.from;
+        (0..=n)
+            .map(|j| {
+                let s = j as f64 / n as f64;
+                let line = lerp(&self.from, &self.to, s);
+                let lengths = cable_lengths(arm, &line)
+                    + CableLengths::from_fn(|c, _| (1.0 - s) * self.offset_mm[c]);
+                let shape = if (1.0 - s) * offset > 1e-9 {
+                    // Warm-started from the last sample's fit, or the line.
+                    let fit = shape_from_lengths(arm, &lengths, if j == 0 { &line } else { &guess }).0;
+                    guess = fit;
+                    fit
+                } else {
+                    line
+                };
+                (shape, lengths - self.straight)
+            })
+            .collect()
+    }
+
+    /// The shapes of `commanded`.
     pub fn shapes(&self, arm: &Arm, spacing_mm: f64) -> Vec<ArmShape> {
-        let n = along(arm, &self.from, &self.to, spacing_mm);
-        (0..=n).map(|j| lerp(&self.from, &self.to, j as f64 / n as f64)).collect()
+        self.commanded(arm, spacing_mm).into_iter().map(|(shape, _)| shape).collect()
     }
 }
 
