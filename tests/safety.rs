@@ -300,3 +300,168 @@ fn a_waiting_jog_moves_the_arm_it_was_typed_for() {
     }
     assert_eq!(arms, vec![0, 0, 0], "jobs for arms {arms:?}: the left arm's jogs moved the right arm");
 }
+
+// Issue 22, finding 6: every stop the console makes while moving is a planned
+// ramp. Measured on the wire's own counts: the change of each motor's mean
+// speed between successive 20 ms, over 20 ms, against its acceleration limit in
+// the profile file.
+
+/// Ticks (of 1 ms) a mean speed is taken over.
+const WINDOW: usize = 20;
+
+/// A motor's counts per mm of cable, from its drum and encoder.
+fn per_mm(m: &tendon::profile::Motor) -> f64 {
+    f64::from(m.counts_per_rev) / (std::f64::consts::TAU * m.drum_radius)
+}
+
+/// The worst acceleration on the wire, as a share of its motor's limit: (motor,
+/// share, mm/s^2). Each position is up to half a count off the unrounded one,
+/// so the limit is given 2 counts over (20 ms)^2 for rounding.
+fn worst_accel(rig: &Rig, wire: &[Setpoint]) -> (u8, f64, f64) {
+    let w = WINDOW as f64 * 0.001;
+    let mut worst = (0, 0.0, 0.0);
+    for run in wire.split(|s| s.flags & MOTION_ENABLED == 0) {
+        for k in 2 * WINDOW..run.len() {
+            for m in &rig.console.profile.motors {
+                let i = usize::from(m.id) - 1;
+                let p = |j: usize| f64::from(run[j].positions[i]);
+                let second = (p(k) - p(k - WINDOW)) - (p(k - WINDOW) - p(k - 2 * WINDOW));
+                let accel = second / (w * w) / per_mm(m);
+                let allowed = m.accel_limit + 2.0 / (w * w) / per_mm(m);
+                if accel.abs() / allowed > worst.1 {
+                    worst = (m.id, accel.abs() / allowed, accel.abs());
+                }
+            }
+        }
+    }
+    worst
+}
+
+/// Every limit held on the wire so far: speed tick by tick (and a count of
+/// rounding), acceleration as `worst_accel` measures it.
+fn limits_held(rig: &Rig, what: &str) {
+    let fast = common::overspeed(&rig.console.profile, &rig.wire, 1);
+    assert!(fast.is_none(), "{what}: over the speed limit in a tick: {fast:?}");
+    let (id, share, accel) = worst_accel(rig, &rig.wire);
+    assert!(
+        share <= 1.0,
+        "{what}: motor {id} accelerated at {accel:.0} mm/s^2, {share:.1} times what its limit allows; log: {:?}",
+        rig.console.log.iter().rev().take(3).collect::<Vec<_>>()
+    );
+}
+
+/// Run until some cable of the run moves at half its speed limit or more
+/// (over the last 10 ms), and return that share.
+fn run_to_speed(rig: &mut Rig) -> f64 {
+    for _ in 0..3000 {
+        rig.run(0.001);
+        let w = &rig.wire;
+        if w.len() < 11 || w[w.len() - 11..].iter().any(|s| s.flags & MOTION_ENABLED == 0) {
+            continue;
+        }
+        let (a, b) = (&w[w.len() - 11], &w[w.len() - 1]);
+        let share = rig
+            .console
+            .profile
+            .motors
+            .iter()
+            .map(|m| {
+                let i = usize::from(m.id) - 1;
+                f64::from((b.positions[i] - a.positions[i]).abs()) / 0.01 / per_mm(m) / m.speed_limit
+            })
+            .fold(0.0, f64::max);
+        if share >= 0.5 {
+            return share;
+        }
+    }
+    panic!("no cable reached half its speed limit in 3 s");
+}
+
+#[test]
+fn an_abort_mid_segment_slows_to_rest_within_the_limits_then_ends_the_run() {
+    let mut rig = loaded_with(FAST);
+    rig.act(Action::RunPause);
+    let share = run_to_speed(&mut rig);
+    rig.act(Action::Abort);
+    rig.act(Action::Abort);
+    run(&mut rig, 1.0);
+    assert_eq!(state(&rig), RunState::Aborted, "{:?}", rig.console.log.back());
+    assert!(said(&rig, "sequence aborted"));
+    limits_held(&rig, &format!("aborted at {:.0} % of a cable's speed limit", share * 100.0));
+}
+
+#[test]
+fn a_step_key_while_running_lets_the_run_go_on_and_pause_at_the_next_waypoint() {
+    let mut rig = loaded_with(FAST);
+    rig.act(Action::RunPause);
+    run_to_speed(&mut rig);
+    let rate = rig.console.sequence.as_ref().expect("loaded").rate;
+    rig.act(Action::StepForward);
+    let run_now = rig.console.sequence.as_ref().expect("loaded");
+    assert_eq!(run_now.state, RunState::Running);
+    assert!((run_now.rate - rate).abs() < 1e-12, "the run's clock was restarted at rate {}", run_now.rate);
+    run(&mut rig, 2.0);
+    let run_now = rig.console.sequence.as_ref().expect("loaded");
+    assert_eq!(run_now.state, RunState::Paused { halted: None }, "{:?}", rig.console.log.back());
+    let at = run_now.clock;
+    assert!(run_now.waypoint_times().any(|t| (t - at).abs() < 1e-9), "paused at {at} s, not on a waypoint");
+    limits_held(&rig, "a step key while running");
+}
+
+#[test]
+fn stepping_back_while_running_is_refused_and_the_run_goes_on() {
+    let mut rig = loaded_with(FAST);
+    rig.act(Action::RunPause);
+    run_to_speed(&mut rig);
+    rig.act(Action::StepBack);
+    assert_eq!(state(&rig), RunState::Running);
+    assert!(said(&rig, "pause first"), "{:?}", rig.console.log.back());
+    let run_now = rig.console.sequence.as_ref().expect("loaded");
+    assert!(run_now.direction > 0.0 && run_now.rate > 0.1);
+    run(&mut rig, 0.3);
+    limits_held(&rig, "step back while running");
+}
+
+#[test]
+fn a_load_while_the_run_slows_to_its_pause_waits_for_the_pause() {
+    let mut rig = loaded_with(FAST);
+    rig.act(Action::RunPause);
+    run_to_speed(&mut rig);
+    rig.act(Action::RunPause);
+    // Load, confirmed, while the run is still slowing down; the plan of the
+    // file lands at once.
+    rig.act(Action::LoadPath);
+    rig.act(Action::LoadPath);
+    rig.load_sequence(FAST, "other.toml");
+    run(&mut rig, 1.0);
+    let run_now = rig.console.sequence.as_ref().expect("loaded");
+    assert_eq!(run_now.path, "sample-removal.toml", "the pausing run was replaced");
+    assert_eq!(run_now.state, RunState::Paused { halted: None });
+    limits_held(&rig, "a load while pausing");
+}
+
+#[test]
+fn reversing_the_gripper_mid_ramp_slows_it_down_before_it_turns() {
+    let mut rig = Rig::armed();
+    let gripper = rig.console.profile.gripper.clone().expect("the profile has a gripper");
+    let m = *rig.console.profile.motor(gripper.motor).expect("its motor");
+    let i = usize::from(m.id) - 1;
+    rig.act(Action::GripperClose);
+    // At 80 % of its speed limit or more, over the last 10 ms.
+    let mut t = 0.0;
+    loop {
+        rig.run(0.001);
+        t += 0.001;
+        let w = &rig.wire;
+        let v = f64::from((w[w.len() - 1].positions[i] - w[w.len() - 11].positions[i]).abs()) / 0.01 / per_mm(&m);
+        if v >= 0.8 * m.speed_limit {
+            break;
+        }
+        assert!(t < 2.0, "the gripper never reached 80 % of its speed");
+    }
+    rig.act(Action::GripperOpen);
+    rig.run(3.0);
+    limits_held(&rig, "the gripper reversed");
+    let open = (gripper.open * m.direction * per_mm(&m)).round() as i32;
+    assert_eq!(rig.wire.last().expect("sent").positions[i], open, "the gripper ends open");
+}
