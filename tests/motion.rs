@@ -444,3 +444,119 @@ fn commanded_shape(rig: &Rig, profile: &Profile, s: &Setpoint, i: usize) -> ArmS
     });
     tendon::cables::shape_from_lengths(arm, &lengths, &rig.console.arms[i].shape).0
 }
+
+/// Issue 22, finding 6: a setpoint over a limit (here a defect: motor 7 set
+/// running at 20 mm/s from rest in one tick) is not sent; a hold goes out at
+/// the last positions sent, the pack is quick-stopped, and the console
+/// disarms with a stop latched, naming the motor, the limit and the values.
+#[test]
+fn a_setpoint_over_a_limit_is_not_sent_and_the_console_halts_naming_the_motor() {
+    let mut rig = Rig::armed();
+    rig.run(0.05);
+    let m = *rig.console.profile.motor(7).expect("motor 7");
+    let per_mm = f64::from(m.counts_per_rev) / (std::f64::consts::TAU * m.drum_radius);
+    rig.wire.clear();
+    for _ in 0..200 {
+        rig.console.position[6] += 20.0 * 0.001 * per_mm;
+        rig.run(0.001);
+        if !rig.console.armed {
+            break;
+        }
+    }
+    assert!(!rig.console.armed, "the console went on commanding motor 7");
+    let stop = rig.wire.iter().position(|s| s.flags & MOTION_ENABLED == 0).expect("a hold went out");
+    assert!(stop > 0, "the guard tripped on the first setpoint");
+    assert_eq!(rig.wire[stop].positions, rig.wire[stop - 1].positions, "the hold is not at the last positions sent");
+    // What went out before the hold: from rest, at most the acceleration
+    // limit's allowance over the ticks (a tenth over, the guard's tolerance).
+    let moved = f64::from(rig.wire[stop - 1].positions[6] - rig.wire[0].positions[6]) / per_mm;
+    let ticks = stop as f64 * 0.001;
+    assert!(moved > 0.0 && moved < 20.0 * ticks, "motor 7 moved {moved} mm before the guard tripped");
+    let limit = format!("over its limit of {:.0} mm/s2", m.accel_limit);
+    assert!(
+        rig.console.log.iter().any(|(_, l)| l.starts_with("STOPPED by the wire guard: motor 7 (left")
+            && l.contains("was to accelerate at")
+            && l.contains(&limit)),
+        "{:?}",
+        rig.console.log.back()
+    );
+    assert!(rig.console.estop, "the stop is not latched");
+    rig.run(0.05);
+    assert_ne!(rig.pack.state, PackState::Armed, "the pack was not stopped");
+    rig.act(Action::Arm);
+    assert!(!rig.console.armed && rig.console.arming.is_none(), "armed again with the fault latched");
+}
+
+/// Issue 22, finding 4: a first move is checked along the path it commands.
+/// The arm's fitted shape is home, its motors (the counts adopted) are where a
+/// base section bent past its limit puts them: the move fades that offset out
+/// on its way home, so it commands the over-bent shape at its start, though
+/// the line from home to home bends nothing.
+#[test]
+fn a_first_move_is_checked_along_the_path_it_commands_from_where_the_motors_are() {
+    use tendon::motion::job::{Goal, Job};
+    let profile = Profile::builtin().expect("valid");
+    let arm = &profile.arms[0];
+    let motors = tendon::motors::arm_motors(&profile, arm).expect("motors");
+    let limit = arm.sections[0].theta_max;
+    let mut bent = arm.home;
+    bent.0[0] = 1.03 * limit;
+    bent.0[1] = 0.0;
+    let (lengths, straight) = (cable_lengths(arm, &bent), straight_lengths(arm));
+    let counts: [f64; CABLES] = std::array::from_fn(|c| {
+        let m = motors[c];
+        (lengths[c] - straight[c]) * m.direction * f64::from(m.counts_per_rev) / (std::f64::consts::TAU * m.drum_radius)
+    });
+    for c in 0..CABLES {
+        assert!(motors[c].within_travel(lengths[c] - straight[c]), "the bent arm's cable {} is out of travel", c + 1);
+    }
+    let target = tendon::ik::Target::from_pose(&tendon::kinematics::tool_pose(arm, &arm.home));
+    let job = Job {
+        id: 1,
+        arm: 0,
+        profile: std::sync::Arc::new(profile.clone()),
+        settings: tendon::ik::Settings::new(&profile),
+        goal: Goal::Shape { shape: arm.home, target },
+        from: arm.home,
+        from_counts: counts,
+        other: None,
+        speed_scale: 1.0,
+    };
+    let outcome = job.run();
+    let why = outcome.result.err().expect("the move commanding a bend past the limit was accepted");
+    assert!(why.contains("base section would bend"), "{why}");
+}
+
+/// Issue 22, finding 4: arming takes the arm's goal from the very telemetry
+/// whose counts it adopts. Here the left arm's base is bent by 3 degrees
+/// between the fit made when arm was pressed and the pack's ARMED report.
+#[test]
+fn arming_fits_the_goal_to_the_telemetry_it_adopts() {
+    let mut rig = Rig::new();
+    rig.run(0.005);
+    rig.act(Action::Arm);
+    let profile = (*rig.console.profile).clone();
+    let arm = &profile.arms[0];
+    let motors = tendon::motors::arm_motors(&profile, arm).expect("motors");
+    let per_mm = |m: &tendon::profile::Motor| {
+        m.direction * f64::from(m.counts_per_rev) / (std::f64::consts::TAU * m.drum_radius)
+    };
+    let mut moved = rig.console.arms[0].shape;
+    moved.0[0] += 3f64.to_radians();
+    let (lengths, straight) = (cable_lengths(arm, &moved), straight_lengths(arm));
+    let mut t = rig.measured();
+    t.state = PackState::Armed;
+    for c in 0..CABLES {
+        let m = motors[c];
+        t.motors[usize::from(m.id) - 1].position = ((lengths[c] - straight[c]) * per_mm(m)).round() as i32;
+    }
+    rig.console.telemetry(t);
+    assert!(rig.console.armed, "{:?}", rig.console.log.back());
+    let goal = rig.console.arms[0].shape;
+    let goal_lengths = cable_lengths(arm, &goal);
+    for c in 0..CABLES {
+        let m = motors[c];
+        let off = (goal_lengths[c] - straight[c]) * per_mm(m) - f64::from(t.motors[usize::from(m.id) - 1].position);
+        assert!(off.abs() <= 3.0, "cable {}: the goal is {off:.0} counts from the counts adopted", c + 1);
+    }
+}
