@@ -523,7 +523,7 @@ fn a_first_move_is_checked_along_the_path_it_commands_from_where_the_motors_are(
         speed_scale: 1.0,
     };
     let outcome = job.run();
-    let why = outcome.result.err().expect("the move commanding a bend past the limit was accepted");
+    let Err(why) = outcome.result else { panic!("the move commanding a bend past the limit was accepted") };
     assert!(why.contains("base section would bend"), "{why}");
 }
 

@@ -18,8 +18,8 @@ use crate::kinematics::tool_pose;
 use crate::link::protocol::{Command, MOTION_ENABLED, MOTORS, Message, PackState, Reply, Setpoint, Telemetry};
 use crate::link::stats::LinkStats;
 use crate::math::{Rotation, Vec3, rad};
-use crate::motion::job::{Goal, Job, Outcome};
 use crate::motion::guard::{Violation, WireGuard};
+use crate::motion::job::{Goal, Job, Outcome};
 use crate::motion::ramp::Glide;
 use crate::motion::{Counts, MARGIN, Move, counts_of};
 use crate::motors::arm_motors;
@@ -135,10 +135,11 @@ impl ArmState {
 
     /// The shapes the arm will pass through from now: its moves' shapes, or
     /// where it rests.
-    fn path(&self, arm: &crate::profile::Arm) -> Vec<ArmShape> {
+    fn path(&self, arm: &crate::profile::Arm, motors: &[Motor; CABLES]) -> Vec<ArmShape> {
+        let refs: [&Motor; CABLES] = std::array::from_fn(|c| &motors[c]);
         let mut shapes: Vec<ArmShape> = Vec::new();
         for m in self.moving.iter().chain(&self.next) {
-            shapes.extend(m.shapes(arm, crate::motion::check::SPACING_MM));
+            shapes.extend(m.shapes(arm, &refs, crate::motion::check::SPACING_MM));
         }
         if shapes.is_empty() {
             shapes.push(self.shape);
@@ -1134,9 +1135,9 @@ impl Console {
             Some(m) => (m.to, self.arm_counts(a, &m.to)),
             None => (state.shape, self.arm_position(a)),
         };
-        let other = self.other(a).map(|i| {
-            let shapes = self.arms[i].path(&self.profile.arms[i]);
-            (i, shapes)
+        let other = self.other(a).and_then(|i| {
+            let shapes = self.arms[i].path(&self.profile.arms[i], self.cable_motors.get(i)?);
+            Some((i, shapes))
         });
         Job {
             id: self.jobs,

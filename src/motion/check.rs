@@ -132,7 +132,7 @@ pub fn check_move(
 ) -> Result<(), String> {
     // Along the path commanded: the offset from where the motors are to the
     // move's first shape included.
-    for (shape, change) in mv.commanded(arm, SPACING_MM) {
+    for (shape, change) in mv.commanded(arm, motors, SPACING_MM) {
         check_commanded(arm, motors, &shape, &change, other, margin)?;
     }
     let duration = mv.duration();

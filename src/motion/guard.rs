@@ -289,8 +289,8 @@ mod tests {
         let p = profile();
         let m = *p.motor(1).expect("motor 1");
         // One tick of twice the speed limit.
-        let v = drive(&p, |_| 0.001, |t| if t > 0.05 { 2.0 * m.speed_limit * 0.001 } else { 0.0 }, 100)
-            .expect("caught");
+        let v =
+            drive(&p, |_| 0.001, |t| if t > 0.05 { 2.0 * m.speed_limit * 0.001 } else { 0.0 }, 100).expect("caught");
         assert_eq!(v.limit, Limit::Speed);
         assert!((v.value - 2.0 * m.speed_limit).abs() < 1e-6, "{v:?}");
         // Already past the end of travel on the first setpoint.

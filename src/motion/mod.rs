@@ -45,8 +45,6 @@ pub struct Move {
     /// cables leaves over), faded out along the move so that it starts exactly
     /// where the motors are and ends exactly on `to`.
     pub offset: Counts,
-    /// The same offset in mm of cable.
-    offset_mm: Counts,
     /// The arm's straight cable lengths, kept for the stream.
     straight: CableLengths,
 }
@@ -107,8 +105,7 @@ impl Move {
         }
         let moves = first.iter().any(|&f| f > 1e-12) && speed.is_finite() && accel.is_finite();
         let ramp = if moves { Ramp::new(1.0, speed, accel) } else { Ramp::new(0.0, 0.0, 0.0) };
-        let offset_mm = std::array::from_fn(|c| offset[c] / motors[c].counts_per_mm());
-        Move { from, to, start: 0.0, ramp, offset, offset_mm, straight }
+        Move { from, to, start: 0.0, ramp, offset, straight }
     }
 
     pub fn duration(&self) -> f64 {
@@ -141,16 +138,16 @@ impl Move {
     /// they make. While an offset is left, that is the shape fitted to the
     /// commanded cables, not the line's: the first move after arming starts
     /// where the motors are, which a stale or loose fit may put elsewhere.
-    pub fn commanded(&self, arm: &Arm, spacing_mm: f64) -> Vec<(ArmShape, CableLengths)> {
-        let offset = self.offset_mm.iter().fold(0.0f64, |m, o| m.max(o.abs()));
+    pub fn commanded(&self, arm: &Arm, motors: &[&Motor; CABLES], spacing_mm: f64) -> Vec<(ArmShape, CableLengths)> {
+        let offset_mm: Counts = std::array::from_fn(|c| self.offset[c] / motors[c].counts_per_mm());
+        let offset = offset_mm.iter().fold(0.0f64, |m, o| m.max(o.abs()));
         let n = along(arm, &self.from, &self.to, spacing_mm).max((offset / spacing_mm).ceil() as usize);
         let mut guess = self.from;
         (0..=n)
             .map(|j| {
                 let s = j as f64 / n as f64;
                 let line = lerp(&self.from, &self.to, s);
-                let lengths = cable_lengths(arm, &line)
-                    + CableLengths::from_fn(|c, _| (1.0 - s) * self.offset_mm[c]);
+                let lengths = cable_lengths(arm, &line) + CableLengths::from_fn(|c, _| (1.0 - s) * offset_mm[c]);
                 let shape = if (1.0 - s) * offset > 1e-9 {
                     // Warm-started from the last sample's fit, or the line.
                     let fit = shape_from_lengths(arm, &lengths, if j == 0 { &line } else { &guess }).0;
@@ -165,8 +162,8 @@ impl Move {
     }
 
     /// The shapes of `commanded`.
-    pub fn shapes(&self, arm: &Arm, spacing_mm: f64) -> Vec<ArmShape> {
-        self.commanded(arm, spacing_mm).into_iter().map(|(shape, _)| shape).collect()
+    pub fn shapes(&self, arm: &Arm, motors: &[&Motor; CABLES], spacing_mm: f64) -> Vec<ArmShape> {
+        self.commanded(arm, motors, spacing_mm).into_iter().map(|(shape, _)| shape).collect()
     }
 }
 
