@@ -121,7 +121,7 @@ fn resuming_checks_the_arm_that_waits_too() {
     rig.wire.clear();
     run(&mut rig, 10.0); // through the left arm's approach
     assert!(
-        !said(&rig, "speed guard"),
+        !said(&rig, "wire guard"),
         "the waiting arm was put back on the plan in one tick; log: {:?}",
         rig.console.log.iter().rev().take(3).collect::<Vec<_>>()
     );
@@ -156,7 +156,7 @@ fn a_refused_transit_does_not_leave_the_run_running() {
     run(&mut rig, 0.2);
     let (motor, ratio) = worst_step(&rig, &rig.wire);
     assert!(
-        state(&rig) != RunState::Running && !said(&rig, "speed guard") && ratio <= 1.0,
+        state(&rig) != RunState::Running && !said(&rig, "wire guard") && ratio <= 1.0,
         "the run went on without its transit: motor {motor} stepped {ratio:.1} times its limit; {:?}",
         rig.console.log.iter().rev().take(3).collect::<Vec<_>>()
     );

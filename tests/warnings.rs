@@ -269,9 +269,19 @@ fn after_an_abort_the_spindle_is_shown_off_and_spinning_down_until_it_stops() {
     assert!(tools.contains("spindle ON") && tools.contains("/8000 rpm"), "{tools}");
     let before = f64::from(rig.measured().spindle_rpm);
     assert!(before > 3000.0, "{before}");
-    // Abort asks for a second press, which comes at once.
+    // Abort asks for a second press, which comes at once; the run slows to
+    // rest, then ends, and the spindle goes off then (not while the tool still
+    // feeds).
     rig.act(Action::Abort);
     rig.act(Action::Abort);
+    let mut waited = 0.0;
+    while rig.console.sequence.as_ref().is_some_and(|r| r.state != tendon::console::sequence::RunState::Aborted) {
+        rig.run(0.001);
+        waited += 0.001;
+        assert!(waited < 1.0, "the run did not end within 1 s of the abort");
+    }
+    // (Still spinning up meanwhile: from where it is when the run ends.)
+    let before = f64::from(rig.measured().spindle_rpm);
     rig.run(0.5);
     let screen = draw_at(&mut rig, 80, 24);
     let tools = &screen[row_with(&screen, "tools")];
