@@ -183,7 +183,7 @@ async fn the_stream_holds_at_50_a_second_while_idle_and_runs_at_full_rate_from_t
     let idle = (count(&pack) - before) as f64 / at.elapsed().as_secs_f64();
     assert!((30.0..=70.0).contains(&idle), "{idle:.0} setpoints a second while idle");
     live.char('A');
-    live.until("armed", 5.0, |c| c.armed).await;
+    live.until("armed", 5.0, |c| c.armed()).await;
     let (before, at) = (count(&pack), Instant::now());
     tokio::time::sleep(Duration::from_millis(500)).await;
     let armed = (count(&pack) - before) as f64 / at.elapsed().as_secs_f64();

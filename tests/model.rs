@@ -25,7 +25,7 @@
 //!   at the pack model as it takes the enable; an enable sent before the stop
 //!   that overtakes the stop's quick-stop on the wire is not counted: the
 //!   quick-stop, sent after it, has a greater sequence and brings it down);
-//! - `the_console_is_armed_only_while_the_pack_is`: while `console.armed`,
+//! - `the_console_is_armed_only_while_the_pack_is`: while `console.armed()`,
 //!   the newest telemetry the console took was sent by the pack model while
 //!   ARMED, and it is at most `ARMED_LATENCY` old (the link-loss timeout, the
 //!   model link's longest delay and the longest tick: the telemetry in flight);

@@ -187,8 +187,18 @@ impl Arming {
                 Stopped,
                 Does { clear_commands: true, settle: true, ended: Some(Ended::PackLatched), ..Does::default() },
             ),
-            (Stopped, E::Guard) => (Stopped, Does { send_quick_stop: true, ..Does::default() }),
-            (_, E::Guard) => (Disarmed, Does { send_quick_stop: true, cancel_enable: true, ..ends(Ended::Guard) }),
+            // The wire guard halts like a stop, and latches: a defect is
+            // looked at before anything arms again.
+            (_, E::Guard) => (
+                Stopped,
+                Does {
+                    clear_commands: true,
+                    send_quick_stop: true,
+                    settle: true,
+                    ended: Some(Ended::Guard),
+                    ..Does::default()
+                },
+            ),
             (s, _) => (s, Does::default()),
         }
     }

@@ -96,6 +96,10 @@ impl Commands {
         self.pending.retain(|p| p.command != command);
     }
 
+    pub fn is_empty(&self) -> bool {
+        self.pending.is_empty()
+    }
+
     pub fn awaits(&self, command: Command) -> bool {
         self.pending.iter().any(|p| p.command == command)
     }

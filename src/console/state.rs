@@ -28,8 +28,9 @@ use crate::link::protocol::{
 };
 use crate::link::stats::LinkStats;
 use crate::math::{Rotation, Vec3, rad};
+use crate::motion::guard::{Violation, WireGuard};
 use crate::motion::job::{Goal, Job, Outcome};
-use crate::motion::ramp::Ramp;
+use crate::motion::ramp::Glide;
 use crate::motion::{Counts, MARGIN, Move, counts_of};
 use crate::motors::arm_motors;
 use crate::path::{Act, Plan, Sequence};
@@ -141,10 +142,11 @@ impl ArmState {
 
     /// The shapes the arm will pass through from now: its moves' shapes, or
     /// where it rests.
-    fn path(&self, arm: &crate::profile::Arm) -> Vec<ArmShape> {
+    fn path(&self, arm: &crate::profile::Arm, motors: &[Motor; CABLES]) -> Vec<ArmShape> {
+        let refs: [&Motor; CABLES] = std::array::from_fn(|c| &motors[c]);
         let mut shapes: Vec<ArmShape> = Vec::new();
         for m in self.moving.iter().chain(&self.next) {
-            shapes.extend(m.shapes(arm, crate::motion::check::SPACING_MM));
+            shapes.extend(m.shapes(arm, &refs, crate::motion::check::SPACING_MM));
         }
         if shapes.is_empty() {
             shapes.push(self.shape);
@@ -222,7 +224,8 @@ pub struct Confirm {
 /// The gripper's cable moving between open and closed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct GripperMove {
-    ramp: Ramp,
+    /// From `from`, and from the velocity it had there.
+    glide: Glide,
     start: f64,
     from: f64,
     to: f64,
@@ -313,12 +316,16 @@ pub struct Console {
     /// How fast a run's clock may change its rate, plan seconds per second
     /// per second: half of what the most demanding cable allows at its top speed.
     clock_accel: f64,
-    /// Whether the last setpoint enabled motion.
-    was_moving: bool,
     /// Stream time of the latest telemetry, and whether motion holds because
     /// it is too old (`freshness`).
     heard_at: f64,
     stale_hold: bool,
+    /// The last check of every motion-enabled setpoint.
+    guard: WireGuard,
+    /// The measured cable lengths each arm's `measured` shape was fitted to.
+    fitted_from: Vec<Option<CableLengths>>,
+    /// What the wire guard stopped, latched with the stop until it is reset.
+    pub wire_fault: Option<Violation>,
 }
 
 /// What a jog key does: along (or about, `turn`) axis 0, 1 or 2 (x, y, z), in
@@ -403,6 +410,7 @@ impl Console {
         let clock_accel = 0.5
             * MARGIN
             * profile.motors.iter().map(|m| m.accel_limit / m.speed_limit).fold(f64::INFINITY, f64::min).min(1e3);
+        let guard = WireGuard::new(&profile);
         let mut console = Console {
             profile,
             arms,
@@ -453,10 +461,13 @@ impl Console {
             gripper_move: None,
             last_fit: f64::NEG_INFINITY,
             clock_accel,
-            was_moving: false,
             heard_at: f64::NEG_INFINITY,
             stale_hold: false,
+            guard,
+            fitted_from: Vec::new(),
+            wire_fault: None,
         };
+        console.fitted_from = vec![None; console.arms.len()];
         if let Ok(keymap) = Keymap::builtin() {
             console.use_keymap(&keymap);
         }
@@ -670,7 +681,7 @@ impl Console {
                 Ended::ArmTimedOut => "the pack did not arm".into(),
                 Ended::PackLeft(state) => format!("the pack reports {} on its own", state_name(state)),
                 Ended::Link => "the link is lost".into(),
-                Ended::Guard => "the stream's guard tripped".into(),
+                Ended::Guard => "the wire guard stopped a setpoint".into(),
                 Ended::PackLatched => "the pack's E-STOP is latched".into(),
             };
             self.halt(&why);
@@ -754,6 +765,7 @@ impl Console {
                 if self.transit(Event::Reset).refused.is_some() {
                     self.reply("no E-STOP is latched: nothing to reset");
                 } else {
+                    self.wire_fault = None;
                     self.say(format!(
                         "E-STOP reset: the console stays disarmed and nothing moves; arm ({}) to go on",
                         self.key(Action::Arm)
@@ -779,7 +791,9 @@ impl Console {
                 self.reply(format!("panel: {} (on a big terminal every panel shows at once)", self.panel.name()));
             }
             Action::LoadPath => {
-                if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running && !r.pausing) {
+                if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running && r.pausing) {
+                    self.warn("refused: the run is still slowing to its pause; load once it has paused");
+                } else if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running) {
                     self.warn("refused: a sequence is running; pause or abort it first");
                 } else if let Some(run) = self.started_run().filter(|_| !confirmed) {
                     self.ask(Action::LoadPath, format!("load another sequence: the paused run of {run} is dropped"));
@@ -810,17 +824,12 @@ impl Console {
                     );
                     return Vec::new();
                 }
-                if let Some(run) = &mut self.sequence {
-                    run.state = RunState::Aborted;
-                    run.stop_at = None;
+                // A running clock slows to rest first, like a pause.
+                if self.sequence.as_mut().is_some_and(|r| !r.abort()) {
+                    self.say("sequence aborting: slowing to rest within the cables' limits; the run ends there");
+                } else {
+                    self.aborted();
                 }
-                // The arms stay where they are and are jogged from there.
-                for (arm, state) in self.profile.arms.iter().zip(&mut self.arms) {
-                    state.target = Target::from_pose(&tool_pose(arm, &state.shape));
-                }
-                let spindle = if self.spindle_on { "; the spindle is off" } else { "" };
-                self.spindle_on = false;
-                self.say(format!("sequence aborted: the arms hold where they are, under manual jog{spindle}"));
             }
             Action::SelectLeft | Action::SelectRight => {
                 let name = if action == Action::SelectLeft { "left" } else { "right" };
@@ -901,6 +910,17 @@ impl Console {
             _ => return self.act_on_robot(action),
         }
         Vec::new()
+    }
+
+    /// The run has ended by an abort: the arms hold where they are.
+    fn aborted(&mut self) {
+        // The arms stay where they are and are jogged from there.
+        for (arm, state) in self.profile.arms.iter().zip(&mut self.arms) {
+            state.target = Target::from_pose(&tool_pose(arm, &state.shape));
+        }
+        let spindle = if self.spindle_on { "; the spindle is off" } else { "" };
+        self.spindle_on = false;
+        self.say(format!("sequence aborted: the arms hold where they are, under manual jog{spindle}"));
     }
 
     /// Quit now: the robot is stopped first.
@@ -1131,7 +1151,8 @@ impl Console {
         self.profile.spindle.as_ref().map_or(0.0, |s| s.max_rpm)
     }
 
-    /// Open or close the gripper: its cable ramps within its limits.
+    /// Open or close the gripper: its cable ramps within its limits, from
+    /// the velocity it has (a reversal slows down before it turns).
     fn grip(&mut self, close: bool) {
         self.gripper_closed = close;
         let Some(g) = &self.profile.gripper else {
@@ -1142,11 +1163,12 @@ impl Console {
         let index = usize::from(g.motor) - 1;
         let to = m.counts_within(if close { g.closed } else { g.open }) as f64;
         let from = self.position[index];
+        let v0 = self.gripper_move.map_or(0.0, |g| g.glide.at(self.now - g.start).1);
         let per_mm = m.counts_per_mm().abs();
-        let ramp = Ramp::new(to - from, MARGIN * m.speed_limit * per_mm, MARGIN * m.accel_limit * per_mm);
-        self.gripper_move = Some(GripperMove { ramp, start: self.now, from, to });
+        let glide = Glide::new(to - from, v0, MARGIN * m.speed_limit * per_mm, MARGIN * m.accel_limit * per_mm);
+        self.gripper_move = Some(GripperMove { glide, start: self.now, from, to });
         let (what, done) = if close { ("closing", "closed") } else { ("opening", "open") };
-        self.say(format!("gripper {what}: {done} in {:.1} s", ramp.duration()));
+        self.say(format!("gripper {what}: {done} in {:.1} s", glide.duration()));
     }
 
     /// Do `intent` now, or after the job being worked out.
@@ -1203,9 +1225,9 @@ impl Console {
             Some(m) => (m.to, self.arm_counts(a, &m.to)),
             None => (state.shape, self.arm_position(a)),
         };
-        let other = self.other(a).map(|i| {
-            let shapes = self.arms[i].path(&self.profile.arms[i]);
-            (i, shapes)
+        let other = self.other(a).and_then(|i| {
+            let shapes = self.arms[i].path(&self.profile.arms[i], self.cable_motors.get(i)?);
+            Some((i, shapes))
         });
         Job {
             id: self.jobs,
@@ -1361,8 +1383,10 @@ impl Console {
         start: Vec<ArmShape>,
         from_home_passes: bool,
     ) {
-        if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running && !r.pausing) {
-            // Planned while the run was paused, answered after it was resumed.
+        if self.sequence.as_ref().is_some_and(|r| r.state == RunState::Running) {
+            // Planned while the run was paused, answered after it was resumed
+            // (or asked while it was still slowing to its pause): replacing it
+            // would stop its motion dead.
             self.warn(format!(
                 "not loaded: {path} was planned while a sequence was paused, and it is running again; pause or \
                  abort it ({} or {}), then load the file again",
@@ -1418,11 +1442,18 @@ impl Console {
         let state = run.state.clone();
         if action == Action::RunPause && state == RunState::Running {
             let Some(run) = &mut self.sequence else { return Vec::new() };
+            if run.aborting {
+                self.say("refused: the run is aborting; it ends once it has slowed to rest");
+                return Vec::new();
+            }
             // Slowed to rest within the cables' acceleration, not stopped in a tick.
             run.pausing = !run.pausing;
             let what = if run.pausing { "sequence pausing" } else { "sequence going on" };
             self.say(what);
             return Vec::new();
+        }
+        if state == RunState::Running {
+            return self.step_while_running(action);
         }
         if self.in_flight.is_some() || self.arms.iter().any(ArmState::in_motion) {
             self.warn("refused: an arm is still moving; wait until it has arrived");
@@ -1507,6 +1538,31 @@ impl Console {
         effects
     }
 
+    /// A step key while the run's clock runs: forwards, the run goes on at
+    /// its rate and pauses at the next waypoint it can come to rest at;
+    /// backwards it would have to stop first, so it is refused.
+    fn step_while_running(&mut self, action: Action) -> Vec<Effect> {
+        let pause = self.key(Action::RunPause).to_string();
+        let clock_accel = self.clock_accel;
+        let Some(run) = &mut self.sequence else { return Vec::new() };
+        if run.pausing {
+            self.say("refused: the run is slowing to its pause; step once it has paused");
+            return Vec::new();
+        }
+        if action == Action::StepBack || run.direction < 0.0 {
+            self.say(format!("refused: the run is moving; pause first ({pause}), then step"));
+            return Vec::new();
+        }
+        let Some(stop) = run.next_stop(clock_accel) else {
+            self.say(format!("refused: no waypoint ahead to pause at; pause ({pause}) or let it run to the end"));
+            return Vec::new();
+        };
+        run.stop_at = Some(stop);
+        let stage = run.place(&self.profile, stop).map_or(0, |p| p.stage + 1);
+        self.say(format!("the run goes on and pauses at the next waypoint (stage {stage}, {stop:.1} s into the plan)"));
+        Vec::new()
+    }
+
     /// The likely fix of a failed preflight, in words.
     pub fn preflight_fix(&self, from_home_passes: bool) -> String {
         let load = self.key(Action::LoadPath);
@@ -1564,14 +1620,18 @@ impl Console {
         if let Some(run) = &mut self.sequence
             && run.state == RunState::Running
         {
-            run.state = RunState::Paused { halted: Some(why.to_string()) };
+            run.state =
+                if run.aborting { RunState::Aborted } else { RunState::Paused { halted: Some(why.to_string()) } };
             run.stop_at = None;
             run.rate = 0.0;
             run.pausing = false;
             let stage = run.place(&self.profile, run.clock).map_or(0, |p| p.stage + 1);
-            self.alarm(format!(
-                "sequence halted at stage {stage}: {why}; resuming checks the arm is where the plan expects"
-            ));
+            let aborting = run.aborting;
+            self.alarm(if aborting {
+                format!("sequence aborted at stage {stage} on its way to rest: {why}")
+            } else {
+                format!("sequence halted at stage {stage}: {why}; resuming checks the arm is where the plan expects")
+            });
         }
     }
 
@@ -1590,6 +1650,7 @@ impl Console {
         let pausing = run.pausing;
         let acts = run.advance(dt, self.clock_accel);
         let paused = pausing && matches!(run.state, RunState::Paused { .. });
+        let aborted = run.state == RunState::Aborted;
         let place = run.place(&self.profile, run.clock);
         let finished = run.state == RunState::Finished;
         // A handle on the plan (no copy), so that the arms can be set while
@@ -1624,6 +1685,9 @@ impl Console {
         }
         if paused {
             self.say("sequence paused");
+        }
+        if aborted {
+            self.aborted();
         }
     }
 
@@ -1753,13 +1817,9 @@ impl Console {
         self.last_fit = self.now;
         let still = matches!(self.arming, Arming::Disarmed | Arming::Stopped);
         for i in 0..self.arms.len() {
-            let Some(lengths) = self.measured_lengths(i) else { continue };
+            let Some(fit) = self.fit(i) else { continue };
             let arm = &self.profile.arms[i];
-            let state = &mut self.arms[i];
-            let guess = state.measured.map_or(state.shape, |(shape, _)| shape);
-            let fit = shape_from_lengths(arm, &lengths, &guess);
-            state.tip_speed.update(self.now, tool_pose(arm, &fit.0).translation.vector);
-            state.measured = Some(fit);
+            self.arms[i].tip_speed.update(self.now, tool_pose(arm, &fit).translation.vector);
             if still {
                 self.adopt_measured(i);
             }
@@ -1775,9 +1835,31 @@ impl Console {
         }
     }
 
+    /// Fit arm `i`'s shape to its measured cables now (warm-started from the
+    /// last fit).
+    fn fit(&mut self, i: usize) -> Option<ArmShape> {
+        let lengths = self.measured_lengths(i)?;
+        let arm = &self.profile.arms[i];
+        let state = &mut self.arms[i];
+        let guess = state.measured.map_or(state.shape, |(shape, _)| shape);
+        let fit = shape_from_lengths(arm, &lengths, &guess);
+        state.measured = Some(fit);
+        if let Some(f) = self.fitted_from.get_mut(i) {
+            *f = Some(lengths);
+        }
+        Some(fit.0)
+    }
+
     /// Arm `i`'s goal becomes its measured shape, unless every cable of the goal
-    /// is within the encoders' noise of what is measured.
+    /// is within the encoders' noise of what is measured. The shape is fitted
+    /// to the very telemetry whose counts the motors are then commanded to
+    /// (a fit up to 100 ms old would leave the first move an offset to fade
+    /// out from a shape the arm is not in).
     fn adopt_measured(&mut self, i: usize) {
+        let current = self.measured_lengths(i);
+        if current.is_some() && self.fitted_from.get(i).is_some_and(|f| *f != current) {
+            self.fit(i);
+        }
         let (Some((fit, _)), Some(t), Some(motors)) = (self.arms[i].measured, &self.pack, self.cable_motors.get(i))
         else {
             return;
@@ -1954,8 +2036,8 @@ impl Console {
         if let (Some(g), Some(gripper)) = (self.gripper_move, &self.profile.gripper) {
             let t = now - g.start;
             let index = usize::from(gripper.motor) - 1;
-            self.position[index] = g.from + (g.to - g.from).signum() * g.ramp.at(t);
-            if t >= g.ramp.duration() {
+            self.position[index] = g.from + g.glide.at(t).0;
+            if t >= g.glide.duration() {
                 self.position[index] = g.to;
                 self.gripper_move = None;
             }
@@ -1982,37 +2064,20 @@ impl Console {
             let why = self.blocked().unwrap_or_default();
             self.halt(&why);
         }
-        // The last guard: whatever the solver, the telemetry adopted at arming or
-        // a sequence asked for, no setpoint leaves a motor's travel ...
-        for m in &self.profile.motors {
-            let (low, high) = m.travel_counts();
-            let p = &mut self.position[usize::from(m.id) - 1];
-            *p = p.clamp(low as f64, high as f64);
-        }
+        // The last guard: whatever the solver, the telemetry adopted at arming,
+        // a run's plan or a defect asked for, no motion-enabled setpoint leaves
+        // a motor's travel, speed or acceleration; it halts, never clamps.
         let before = self.commanded;
-        self.round();
-        // ... nor moves a motor faster than its limit (and a count of rounding).
-        if moving && self.was_moving {
-            let tripped = self.profile.motors.iter().find_map(|m| {
-                let i = usize::from(m.id) - 1;
-                let most = m.speed_limit * m.counts_per_mm().abs() * dt + 1.0;
-                let step = f64::from(self.commanded[i]) - f64::from(before[i]);
-                (step.abs() > most).then_some((m.id, step))
-            });
-            if let Some((id, step)) = tripped {
+        if moving {
+            if let Err(v) = self.guard.check(dt, &self.position) {
+                self.guard_tripped(v);
                 self.commanded = before;
-                self.halt("the stream's speed guard tripped");
-                self.transit(Event::Guard);
-                self.alarm(format!(
-                    "STOPPED by the stream's speed guard: motor {id} was to move {step:.0} counts in {:.1} ms, more \
-                     than its speed limit allows; the console has disarmed; report this as a defect",
-                    dt * 1e3
-                ));
-                self.was_moving = false;
                 return self.hold_setpoint();
             }
+        } else {
+            self.guard.hold();
         }
-        self.was_moving = moving;
+        self.round();
         if !moving {
             return self.hold_setpoint();
         }
@@ -2023,6 +2088,20 @@ impl Console {
             spindle_rpm: rpm.round() as u16,
             flags: MOTION_ENABLED,
         }
+    }
+
+    /// The wire guard stopped a setpoint: nothing of it is sent, the pack is
+    /// quick-stopped, and the console disarms with its stop latched.
+    fn guard_tripped(&mut self, v: Violation) {
+        let words = v.words(&super::view::motor_label(&self.profile, v.motor));
+        self.transit(Event::Guard);
+        self.wire_fault = Some(v);
+        self.guard.hold();
+        self.alarm(format!(
+            "STOPPED by the wire guard: {words}; the console has disarmed and latched a stop; report this as a \
+             defect, then reset ({}) and arm",
+            self.key(Action::ResetStop)
+        ));
     }
 
     fn hold_setpoint(&self) -> Setpoint {

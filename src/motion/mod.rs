@@ -7,11 +7,12 @@
 //! Motor positions are carried in fractional counts and rounded only on the wire.
 
 pub mod check;
+pub mod guard;
 pub mod job;
 pub mod ramp;
 pub mod shortfall;
 
-use crate::cables::{CableLengths, cable_lengths, straight_lengths};
+use crate::cables::{CableLengths, cable_lengths, shape_from_lengths, straight_lengths};
 use crate::kinematics::tool_pose;
 use crate::path::plan::lerp;
 use crate::profile::{Arm, Motor};
@@ -131,11 +132,38 @@ impl Move {
         std::array::from_fn(|c| on_line[c] + (1.0 - s) * self.offset[c])
     }
 
-    /// Shapes along the move, at most `spacing_mm` of tip travel apart, both
-    /// ends included.
-    pub fn shapes(&self, arm: &Arm, spacing_mm: f64) -> Vec<ArmShape> {
-        let n = along(arm, &self.from, &self.to, spacing_mm);
-        (0..=n).map(|j| lerp(&self.from, &self.to, j as f64 / n as f64)).collect()
+    /// Where the move commands the arm, at most `spacing_mm` of tip or cable
+    /// travel apart, both ends included: each sample's commanded cable
+    /// changes from straight (mm, the offset's fade included), and the shape
+    /// they make. While an offset is left, that is the shape fitted to the
+    /// commanded cables, not the line's: the first move after arming starts
+    /// where the motors are, which a stale or loose fit may put elsewhere.
+    pub fn commanded(&self, arm: &Arm, motors: &[&Motor; CABLES], spacing_mm: f64) -> Vec<(ArmShape, CableLengths)> {
+        let offset_mm: Counts = std::array::from_fn(|c| self.offset[c] / motors[c].counts_per_mm());
+        let offset = offset_mm.iter().fold(0.0f64, |m, o| m.max(o.abs()));
+        let n = along(arm, &self.from, &self.to, spacing_mm).max((offset / spacing_mm).ceil() as usize);
+        let mut guess = self.from;
+        (0..=n)
+            .map(|j| {
+                let s = j as f64 / n as f64;
+                let line = lerp(&self.from, &self.to, s);
+                let lengths = cable_lengths(arm, &line) + CableLengths::from_fn(|c, _| (1.0 - s) * offset_mm[c]);
+                let shape = if (1.0 - s) * offset > 1e-9 {
+                    // Warm-started from the last sample's fit, or the line.
+                    let fit = shape_from_lengths(arm, &lengths, if j == 0 { &line } else { &guess }).0;
+                    guess = fit;
+                    fit
+                } else {
+                    line
+                };
+                (shape, lengths - self.straight)
+            })
+            .collect()
+    }
+
+    /// The shapes of `commanded`.
+    pub fn shapes(&self, arm: &Arm, motors: &[&Motor; CABLES], spacing_mm: f64) -> Vec<ArmShape> {
+        self.commanded(arm, motors, spacing_mm).into_iter().map(|(shape, _)| shape).collect()
     }
 }
 

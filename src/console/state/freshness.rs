@@ -31,18 +31,18 @@ impl Console {
     pub(super) fn telemetry_fresh(&mut self) -> bool {
         let age = self.now - self.heard_at;
         let stale = self.pack.is_some() && age > STALE_TELEMETRY;
-        if stale && !self.stale_hold && self.armed && !self.link_lost {
+        if stale && !self.stale_hold && self.armed() && !self.link_lost {
             self.stale_hold = true;
             let why = format!("no telemetry for {:.0} ms", age * 1e3);
             self.halt(&why);
             self.drop_moves();
-            self.say(format!(
+            self.alarm(format!(
                 "HOLDING: {why} (the pack's watchdog time): every move dropped, the motors hold; the link \
                  counts as lost if none comes within the link timeout"
             ));
         } else if !stale && self.stale_hold {
             self.stale_hold = false;
-            if self.armed {
+            if self.armed() {
                 self.settle();
                 self.say("telemetry is back: the arms hold where they are; jog, home or resume (r) to go on");
             }

@@ -10,9 +10,8 @@ impl Console {
     /// watchdog runs only while it is armed, so the stream may then send its
     /// holds at the idle rate.
     pub fn idle(&self) -> bool {
-        !self.armed
-            && self.arming.is_none()
-            && self.awaiting.is_empty()
+        !self.arming.wants_armed()
+            && self.commands.is_empty()
             && self.outgoing.is_empty()
             && !self.busy()
             && self.pack.as_ref().is_none_or(|t| matches!(t.state, PackState::Idle | PackState::Fault))
