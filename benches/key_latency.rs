@@ -77,8 +77,11 @@ fn main() {
             })
                 .expect("the controller starts");
         let press = |code, modifiers| {
-            handle.send(Input::Key(KeyEvent::new(code, modifiers)));
+            handle.send(Input::key(KeyEvent::new(code, modifiers)));
         };
+        // Keys closer together than the burst gap are a paste and dropped:
+        // setting up, they go as a hand presses them.
+        let hand = || tokio::time::sleep(Duration::from_millis(60));
 
         tokio::time::sleep(Duration::from_millis(200)).await;
         press(KeyCode::Char('A'), KeyModifiers::SHIFT);
@@ -86,6 +89,7 @@ fn main() {
         // Bend a little first: a straight arm at full reach can only come in.
         for _ in 0..5 {
             press(KeyCode::PageDown, KeyModifiers::NONE);
+            hand().await;
         }
         let mut latencies = Vec::with_capacity(SAMPLES);
         let mut accepted = Vec::with_capacity(SAMPLES);
@@ -114,7 +118,8 @@ fn main() {
             let pressed = Instant::now();
             press(code, KeyModifiers::NONE);
             // Solved, planned, checked and under way (the controller publishes
-            // a snapshot after every input, the job's outcome included).
+            // the first input after a tick at once, and the rest with the
+            // next tick: the job's outcome is seen within a period).
             while Instant::now() - pressed < Duration::from_millis(50) {
                 if handle.latest().console.arms[0].moving.is_some() {
                     accepted.push((Instant::now() - pressed).as_secs_f64() * 1e3);
@@ -159,8 +164,10 @@ fn main() {
 
         // Jitter: the left arm towards the right one, then random 5 mm jogs.
         press(KeyCode::Char(']'), KeyModifiers::NONE);
+        hand().await;
         for _ in 0..12 {
             press(KeyCode::Right, KeyModifiers::NONE);
+            hand().await;
         }
         tokio::time::sleep(Duration::from_secs(3)).await;
         // The same clock with nothing to solve, for comparison.
@@ -187,11 +194,17 @@ fn main() {
         let mut last_at: Option<u64> = None;
         let mut rng: u64 = 0x2545_F491_4F6C_DD1D;
         let started = Instant::now();
+        let mut stamp = started;
         for _ in 0..JOGS {
             rng ^= rng << 13;
             rng ^= rng >> 7;
             rng ^= rng << 17;
-            press(keys[(rng % keys.len() as u64) as usize], KeyModifiers::NONE);
+            // Each stamped as though it came BURST_GAP after the one before,
+            // as if from a keyboard faster than any: the burst rule (which
+            // drops keys closer together) lets it through.
+            let event = KeyEvent::new(keys[(rng % keys.len() as u64) as usize], KeyModifiers::NONE);
+            stamp += tendon::console::input::BURST_GAP;
+            handle.send(Input::Key(event, stamp));
             // About one jog a millisecond, more than any operator: the solver
             // is kept busy all the while. Slept, not spun: this bench's own
             // thread must not take a core from the stream.

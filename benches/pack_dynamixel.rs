@@ -282,14 +282,16 @@ async fn key_to_goal(baud: u32) {
     })
     .expect("the controller starts");
     let press = |code, modifiers| {
-        handle.send(Input::Key(KeyEvent::new(code, modifiers)));
+        handle.send(Input::key(KeyEvent::new(code, modifiers)));
     };
     // Arm as an operator would: again until the pack has checked its servos.
     let start_at = Instant::now();
     while !handle.latest().console.armed {
         assert!(start_at.elapsed() < Duration::from_secs(20), "the console never armed the pack");
         // Set zero (shift-z twice), as the pack asks before its first arm.
+        // Apart, as a hand presses them: closer keys are a burst, dropped.
         press(KeyCode::Char('Z'), KeyModifiers::SHIFT);
+        tokio::time::sleep(Duration::from_millis(60)).await;
         press(KeyCode::Char('Z'), KeyModifiers::SHIFT);
         tokio::time::sleep(Duration::from_millis(100)).await;
         press(KeyCode::Char('A'), KeyModifiers::SHIFT);
@@ -298,6 +300,7 @@ async fn key_to_goal(baud: u32) {
     // Bend a little first: a straight arm at full reach can only come in.
     for _ in 0..5 {
         press(KeyCode::PageDown, KeyModifiers::NONE);
+        tokio::time::sleep(Duration::from_millis(60)).await;
     }
     let take_goals = || bus.with(|st| st.servos.iter_mut().filter_map(|s| s.take_goal_changed()).min());
     let (mut to_goal, mut to_wire, mut wire_to_goal) = (Vec::new(), Vec::new(), Vec::new());

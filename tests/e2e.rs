@@ -41,9 +41,35 @@ impl Tmux {
         String::from_utf8_lossy(&self.run(&["capture-pane", "-p", "-t", "console"]).stdout).into_owned()
     }
 
+    /// Keys as a hand presses them, well apart: keys closer together than
+    /// the console's burst gap (15 ms) are a paste, and dropped.
     fn keys(&self, keys: &[&str]) {
         for k in keys {
+            std::thread::sleep(Duration::from_millis(60));
             self.run(&["send-keys", "-t", "console", k]);
+        }
+    }
+
+    /// Text pasted as the terminal pastes it: bracketed when the console has
+    /// asked for bracketed paste (tmux's `paste-buffer -p`).
+    fn paste(&self, text: &str) {
+        std::thread::sleep(Duration::from_millis(60));
+        assert!(self.run(&["set-buffer", "-b", "pasted", "--", text]).status.success());
+        assert!(self.run(&["paste-buffer", "-p", "-d", "-b", "pasted", "-t", "console"]).status.success());
+    }
+
+    /// Wait until the bottom line (wrapped onto up to three rows) says `text`;
+    /// the screen and what it says.
+    fn wait_said(&self, text: &str) -> (String, String) {
+        let start = Instant::now();
+        loop {
+            let screen = self.screen();
+            let said = said(&screen);
+            if said.contains(text) {
+                return (screen, said);
+            }
+            assert!(start.elapsed() < Duration::from_secs(20), "the screen never said {text:?}:\n{screen}");
+            std::thread::sleep(Duration::from_millis(50));
         }
     }
 
@@ -71,6 +97,12 @@ impl Drop for Tmux {
             let _ = std::fs::remove_file(dir.join(format!("tmux-{}", me.uid())).join(&self.socket));
         }
     }
+}
+
+/// The screen's last rows (the bottom line wraps onto up to three) as one line.
+fn said(screen: &str) -> String {
+    let rows: Vec<&str> = screen.trim_end().lines().collect();
+    rows[rows.len().saturating_sub(3)..].iter().flat_map(|r| r.split_whitespace()).collect::<Vec<_>>().join(" ")
 }
 
 fn temp(name: &str) -> PathBuf {
@@ -270,6 +302,9 @@ fn keys_act_only_on_what_the_screen_shows_a_stop_latches_and_set_zero_asks() {
     tmux.wait_for("[! E-STOP]");
     tmux.keys(&["A"]);
     tmux.wait_for("cannot arm: the E-STOP is latched");
+    // shift-r asks first: with Caps Lock on it would be r (run or pause).
+    tmux.keys(&["R"]);
+    tmux.wait_for("CONFIRM: press shift-r again");
     tmux.keys(&["R"]);
     tmux.wait_for("E-STOP reset");
     tmux.wait_for("[- DISARMED]");
@@ -389,4 +424,110 @@ fn killed_mid_motion_the_pack_stops_on_its_watchdog_and_the_recording_reads() {
     let setpoints = read.records.iter().filter(|(_, r)| matches!(r, tendon::record::Record::Setpoint(_))).count();
     assert!(setpoints > 500, "{setpoints} setpoints");
     let _ = std::fs::remove_file(recording);
+}
+
+/// Issue 22, finding 3: text typed faster than anyone types (pasted into a
+/// terminal without bracketed paste: tmux's `send-keys -l`) does nothing but
+/// stop; `ZZA` into a disarmed console neither sets zero nor arms, and the
+/// screen says why. Text pasted as a paste is never keys.
+#[test]
+fn keys_faster_than_a_hand_and_pasted_text_neither_set_zero_nor_arm() {
+    let _turn = turn();
+    let tmux = Tmux::new("burst");
+    let log = temp("burst.log");
+    let status = start_sized(&tmux, &log, "--no-record", (80, 24));
+    tmux.wait_for("[- DISARMED]");
+    std::thread::sleep(Duration::from_millis(300));
+    tmux.run(&["send-keys", "-t", "console", "-l", "ZZA"]);
+    let (screen, said) = tmux.wait_said("came faster than anyone types");
+    assert!(said.contains("ignored 3 keys that came"), "{screen}");
+    assert!(said.contains("paste only into the file prompt (p)"), "{screen}");
+    // Nothing asked, nothing sent: still disarmed, no zero set, a while later too.
+    std::thread::sleep(Duration::from_millis(800));
+    let screen = tmux.screen();
+    assert!(screen.starts_with("[- DISARMED]"), "{screen}");
+    assert!(!screen.contains("CONFIRM") && !screen.contains("zero set") && !screen.contains("[* ARMED]"), "{screen}");
+    // The same text pasted (bracketed): ignored whole, with a word.
+    tmux.paste("ZZA");
+    tmux.wait_said("ignored pasted text (3 characters)");
+    std::thread::sleep(Duration::from_millis(500));
+    let screen = tmux.screen();
+    assert!(screen.starts_with("[- DISARMED]") && !screen.contains("CONFIRM"), "{screen}");
+    // Typed by hand, the same keys do what they always did.
+    tmux.keys(&["A"]);
+    tmux.wait_for("[* ARMED]");
+    tmux.keys(&["q"]);
+    tmux.wait_for("CONFIRM: press q again");
+    tmux.keys(&["q"]);
+    wait_for_file(&status, "exit=0");
+}
+
+/// Issue 22, finding 3: with Caps Lock on, `g` (close the gripper) comes as
+/// `G` (shift-g: home). It asks instead of moving; the question goes when
+/// its time is up (finding 11); and once an unbound capital has shown Caps
+/// Lock on, the ambiguous capitals are refused until a lowercase letter comes.
+#[test]
+fn caps_lock_never_turns_a_harmless_key_into_a_motion() {
+    let _turn = turn();
+    let tmux = Tmux::new("caps");
+    let log = temp("caps.log");
+    let status = start_sized(&tmux, &log, "--no-record", (80, 24));
+    tmux.wait_for("[- DISARMED]");
+    tmux.keys(&["A"]);
+    tmux.wait_for("[* ARMED]");
+    tmux.keys(&["PageDown", "PageDown", "PageDown"]);
+    tmux.wait_for("577.00");
+    let start = Instant::now();
+    while !tmux.screen().lines().any(|l| l.starts_with("measured") && l.contains("577.0")) {
+        assert!(start.elapsed() < Duration::from_secs(10), "the measured tip never followed:\n{}", tmux.screen());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    tmux.keys(&["G"]);
+    let (screen, said) = tmux.wait_said("CONFIRM: press shift-g again");
+    assert!(said.contains("to home the left arm at half speed"), "{screen}");
+    assert!(said.contains("if you meant g, close the gripper: Caps Lock is on"), "{screen}");
+    // Nothing moves: the target stays, a while later too, and the question
+    // leaves the screen when its time is up, saying it was not done.
+    let (screen, _) = tmux.wait_said("not done: shift-g was not pressed again within 3 s");
+    assert!(!screen.contains("CONFIRM"), "{screen}");
+    let target = screen.lines().find(|l| l.starts_with("target")).unwrap_or_default();
+    assert!(target.contains("577.00") && !target.contains("580.00"), "{screen}");
+    // An unbound capital (o opens the gripper, O does nothing) shows Caps Lock on...
+    tmux.keys(&["O"]);
+    tmux.wait_said("Caps Lock seems to be on (O came for o): turn it off");
+    // ... and then shift-g is refused outright, until a lowercase letter comes.
+    tmux.keys(&["G"]);
+    let (screen, said) = tmux.wait_said("refused: Caps Lock seems to be on");
+    assert!(said.contains("shift-g may have been meant as g (close the gripper)"), "{screen}");
+    assert!(!screen.contains("CONFIRM"), "{screen}");
+    let target = screen.lines().find(|l| l.starts_with("target")).unwrap_or_default();
+    assert!(target.contains("577.00"), "{screen}");
+    tmux.keys(&["q"]);
+    tmux.wait_for("CONFIRM: press q again");
+    tmux.keys(&["q"]);
+    wait_for_file(&status, "exit=0");
+}
+
+/// Issue 22, finding 3: a path pasted into the file prompt goes in whole, as
+/// text, and its newline does not load it: enter does.
+#[test]
+fn a_path_pasted_into_the_file_prompt_goes_in_whole_and_waits_for_enter() {
+    let _turn = turn();
+    let tmux = Tmux::new("paste");
+    let log = temp("paste.log");
+    let status = start(&tmux, &log, "--no-record");
+    tmux.wait_for("[- DISARMED]");
+    tmux.keys(&["p"]);
+    tmux.wait_for("load a sequence");
+    // Control characters (the tab, the newline) are dropped.
+    tmux.paste("profiles/paths/sample-\tremoval.toml\n");
+    tmux.wait_for("profiles/paths/sample-removal.toml");
+    std::thread::sleep(Duration::from_millis(800));
+    let screen = tmux.screen();
+    assert!(!screen.contains("preflight"), "the newline loaded it:\n{screen}");
+    assert!(screen.contains("load a sequence"), "the prompt closed:\n{screen}");
+    tmux.keys(&["Enter"]);
+    tmux.wait_for("preflight passed");
+    tmux.keys(&["q"]);
+    wait_for_file(&status, "exit=0");
 }

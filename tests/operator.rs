@@ -130,6 +130,28 @@ fn set_zero_asks_first_says_what_it_will_do_and_arming_after_it_moves_nothing() 
     nothing_moves(&mut rig, 1.0);
 }
 
+/// Issue 22, finding 11: a question whose time is up leaves the screen, and
+/// the bottom line says what was not done; the next press asks again.
+#[test]
+fn an_expired_question_leaves_the_screen_and_says_it_was_not_done() {
+    let mut rig = Rig::armed();
+    assert!(rig.console.act(Action::Quit).is_empty());
+    line_with(&screen(&mut rig, 80, 24), "CONFIRM: press q again (3 s) to quit");
+    // Just inside the window it still stands, counting down.
+    rig.run(CONFIRM_WITHIN - 0.6);
+    line_with(&screen(&mut rig, 80, 24), "CONFIRM: press q again (1 s) to quit");
+    rig.run(0.7);
+    let shown = screen(&mut rig, 80, 24);
+    assert!(!shown.iter().any(|l| l.contains("CONFIRM")), "the question stayed:\n{}", shown.join("\n"));
+    let bottom = shown.iter().rev().take(3).rev().cloned().collect::<Vec<_>>().join(" ");
+    assert!(bottom.contains("not done: q was not pressed again within 3 s: quit"), "{bottom}");
+    assert!(rig.console.armed, "nothing was done");
+    // Pressed now, q asks again: it does not quit on a question that has gone.
+    let effects = rig.console.act(Action::Quit);
+    assert!(effects.is_empty(), "{effects:?}");
+    line_with(&screen(&mut rig, 80, 24), "CONFIRM: press q again (3 s) to quit");
+}
+
 #[test]
 fn quitting_while_armed_or_during_a_run_and_aborting_ask_for_a_second_press() {
     // Disarmed and idle: quit at once, having stopped the robot.

@@ -74,6 +74,19 @@ impl Key {
         matches!(self.code, KeyName::Char(c) if c.is_ascii_lowercase()) && !self.ctrl && !self.alt && !self.shift
     }
 
+    /// The letter of a capital (`shift-g`: `g`), with no ctrl or alt.
+    pub fn shifted_letter(&self) -> Option<char> {
+        match self.code {
+            KeyName::Char(c) if c.is_ascii_lowercase() && self.shift && !self.ctrl && !self.alt => Some(c),
+            _ => None,
+        }
+    }
+
+    /// A plain character key (`g`).
+    pub fn letter(c: char) -> Key {
+        Key::normal(KeyName::Char(c), false, false, false)
+    }
+
     /// Whether the key types a character (the file prompt takes it as text).
     pub fn is_printable(&self) -> bool {
         matches!(self.code, KeyName::Char(_)) && !self.ctrl && !self.alt
@@ -277,6 +290,11 @@ impl Keymap {
     /// The action a key event asks for.
     pub fn action(&self, event: &KeyEvent) -> Option<Action> {
         Key::from_event(event).and_then(|k| self.bindings.get(&k).copied())
+    }
+
+    /// The action bound to `key`.
+    pub fn binding(&self, key: &Key) -> Option<Action> {
+        self.bindings.get(key).copied()
     }
 
     /// The keys bound to `action`, as written in help.

@@ -4,6 +4,7 @@
 //! event loop follow.
 
 pub mod action;
+pub mod input;
 pub mod keymap;
 pub mod metronome;
 pub mod replay;

@@ -9,6 +9,7 @@
 //!   terminal (SSH) never holds anything the stream needs.
 
 use super::action::Action;
+use super::input::Gate;
 use super::keymap::{Key, Keymap};
 use super::state::{Console, Effect, PromptKey};
 use super::view::{Theme, draw};
@@ -64,15 +65,23 @@ pub const SNAPSHOT_RATE_STILL: f64 = 5.0;
 const MAX_DT: f64 = 0.01;
 /// Frames taken from the link at most per tick.
 const FRAMES_PER_TICK: usize = 32;
+/// Inputs taken at most between two ticks: a paste of a thousand keys is
+/// taken over a few dozen periods, never in one.
+pub const INPUTS_PER_TICK: usize = 32;
 /// A snapshot older than this means the stream has stalled.
 pub const STALLED: Duration = Duration::from_millis(500);
 
 /// What the terminal (or a test) asks of the controller.
 #[derive(Debug)]
 pub enum Input {
-    /// A key as the terminal delivered it: the controller reads it as the
-    /// file prompt's text or as the keymap's action, by its own state.
-    Key(KeyEvent),
+    /// A key as the terminal delivered it, and when the terminal's thread
+    /// read it: the controller reads it as the file prompt's text or as the
+    /// keymap's action, by its own state; keys closer together than
+    /// `input::BURST_GAP` are a burst (`super::input`).
+    Key(KeyEvent, Instant),
+    /// Text the terminal pasted (bracketed paste): the file prompt's, whole,
+    /// when it is open; never keys.
+    Paste(String),
     /// The terminal's size: below the smallest usable one only stop and quit act.
     Resize(u16, u16),
     Load(PathBuf),
@@ -89,6 +98,13 @@ pub enum Input {
     },
 }
 
+impl Input {
+    /// A key read now.
+    pub fn key(event: KeyEvent) -> Input {
+        Input::Key(event, Instant::now())
+    }
+}
+
 /// What the controller publishes: the console as it stands, and how far it got.
 #[derive(Debug, Clone)]
 pub struct Snapshot {
@@ -99,6 +115,8 @@ pub struct Snapshot {
     pub at: Instant,
     /// The console was asked to quit, and has stopped the robot.
     pub quit: bool,
+    /// A key is held back until it is clear that no key follows it (`input::HOLD`).
+    pub holding: bool,
 }
 
 impl std::ops::Deref for Snapshot {
@@ -136,7 +154,7 @@ impl Handle {
         let start = Instant::now();
         loop {
             let s = self.latest();
-            if s.inputs >= sent || start.elapsed() > timeout || self.thread.is_finished() {
+            if (s.inputs >= sent && !s.holding) || start.elapsed() > timeout || self.thread.is_finished() {
                 return s;
             }
             std::thread::sleep(Duration::from_micros(200));
@@ -167,7 +185,8 @@ where
     Keep: Send + 'static,
 {
     let (inputs, rx) = mpsc::unbounded_channel();
-    let first = Arc::new(Snapshot { console: console.clone(), inputs: 0, at: Instant::now(), quit: false });
+    let first =
+        Arc::new(Snapshot { console: console.clone(), inputs: 0, at: Instant::now(), quit: false, holding: false });
     let (publish, snapshots) = watch::channel(first);
     // Weak: the controller ends when the terminal's sender goes.
     let feedback = inputs.downgrade();
@@ -306,12 +325,14 @@ pub fn run(options: Options) -> anyhow::Result<()> {
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let result = runtime.block_on(async {
         let mut terminal = ratatui::try_init()?;
+        paste_mode(true);
         let result = interact(&mut terminal, &handle, &options.keymap, &options.theme).await;
         if let Err(e) = &result {
             // However the terminal ended, the robot stops before the console goes.
             handle.send(Input::Stop(format!("{e:#}")));
         }
         handle.settled(Duration::from_millis(500));
+        paste_mode(false);
         // Not `restore`, which prints its error: a terminal that hung up has no
         // stderr either, and printing there would panic on the way out. For
         // the same reason the terminal is not dropped (its drop prints too).
@@ -336,6 +357,32 @@ pub fn run(options: Options) -> anyhow::Result<()> {
     }
     tracing::info!("console stopped");
     result
+}
+
+/// Bracketed paste on (pasted text comes as one `Event::Paste`, not as keys)
+/// or off again, on every way out: a panic's too, before ratatui's restore.
+/// Best effort: a terminal without it ignores the request, and one that hung
+/// up has nowhere to write.
+fn paste_mode(on: bool) {
+    use crossterm::event::{DisableBracketedPaste, EnableBracketedPaste};
+    let result = if on {
+        crossterm::execute!(std::io::stdout(), EnableBracketedPaste)
+    } else {
+        crossterm::execute!(std::io::stdout(), DisableBracketedPaste)
+    };
+    if let Err(e) = result {
+        tracing::debug!(error = %e, on, "bracketed paste not set");
+    }
+    if on {
+        static HOOKED: std::sync::Once = std::sync::Once::new();
+        HOOKED.call_once(|| {
+            let previous = std::panic::take_hook();
+            std::panic::set_hook(Box::new(move |info| {
+                let _ = crossterm::execute!(std::io::stdout(), DisableBracketedPaste);
+                previous(info);
+            }));
+        });
+    }
 }
 
 /// What a key asks for: its binding, or for ctrl-c when nothing binds it, quit
@@ -370,7 +417,12 @@ async fn interact(
         tokio::select! {
             event = events.next() => match event {
                 Some(Ok(Event::Key(key))) if key.kind != KeyEventKind::Release => {
-                    if !handle.send(Input::Key(key)) {
+                    if !handle.send(Input::Key(key, Instant::now())) {
+                        anyhow::bail!("{}", stream_gone());
+                    }
+                }
+                Some(Ok(Event::Paste(text))) => {
+                    if !handle.send(Input::Paste(text)) {
                         anyhow::bail!("{}", stream_gone());
                     }
                 }
@@ -506,6 +558,14 @@ pub struct Controller {
     limits: [u8; 8],
     /// The mismatches already explained to the operator, one bit each.
     explained: u8,
+    /// Bursts, held keys, Caps Lock, the question's time (`super::input`).
+    gate: Gate,
+    /// Inputs taken since the last tick.
+    taken: usize,
+    /// Changes (inputs taken) since the last snapshot: the tick publishes them.
+    changes: u64,
+    /// A snapshot went out for inputs since the last tick: the rest wait for it.
+    published_for_inputs: bool,
 }
 
 impl Controller {
@@ -545,6 +605,10 @@ impl Controller {
             stats_at: now,
             was_lost: false,
             failures: 0,
+            gate: Gate::default(),
+            taken: 0,
+            changes: 0,
+            published_for_inputs: false,
         }
     }
 
@@ -555,8 +619,20 @@ impl Controller {
         tracing::debug!(precise = tick.precise(), "stream clock");
         loop {
             tokio::select! {
+                // The tick first, and inputs in batches between ticks: however
+                // many keys come at once, a setpoint waits for one input at most.
                 biased;
-                input = inputs.recv() => match input {
+                _ = tick.tick() => {
+                    // Keys still waiting may be part of a burst: the gate
+                    // decides only once it has seen them.
+                    if inputs.is_empty() {
+                        self.gate_tick().await;
+                    }
+                    self.tick().await;
+                    self.taken = 0;
+                    self.published_for_inputs = false;
+                }
+                input = inputs.recv(), if self.taken < INPUTS_PER_TICK => match input {
                     Some(input) => {
                         // A test waits for the inputs it sent, not for those
                         // the blocking pool sends back.
@@ -564,9 +640,16 @@ impl Controller {
                         if external {
                             self.last_input = Instant::now();
                         }
+                        self.taken += 1;
                         self.input(input).await;
                         self.inputs += u64::from(external);
-                        self.snapshot();
+                        self.changes += 1;
+                        // One snapshot for the first input after a tick (a key's
+                        // answer is seen at once); the rest go with the tick's.
+                        if !self.published_for_inputs {
+                            self.published_for_inputs = true;
+                            self.snapshot();
+                        }
                         if self.quit {
                             // How the run ended (halted by the quit) is its last record.
                             self.record_run();
@@ -579,7 +662,6 @@ impl Controller {
                         break;
                     }
                 },
-                _ = tick.tick() => self.tick().await,
             }
         }
         if let Some(r) = &self.recorder {
@@ -590,7 +672,11 @@ impl Controller {
 
     async fn input(&mut self, input: Input) {
         let effects = match input {
-            Input::Key(key) => self.key(&key),
+            Input::Key(key, at) => self.key(&key, at),
+            Input::Paste(text) => {
+                self.paste(&text);
+                Vec::new()
+            }
             Input::Resize(width, height) => {
                 self.console.resize(width, height);
                 Vec::new()
@@ -609,20 +695,75 @@ impl Controller {
         self.effects(effects).await;
     }
 
-    /// A key: the file prompt's text while it is open (there a stop key that
-    /// is not a character, and ctrl-c, act), else its binding. An unbound
-    /// ctrl-c quits at once, whatever would ask first: it is nobody's stray key.
-    fn key(&mut self, key: &KeyEvent) -> Vec<Effect> {
+    /// A key that arrived at `at`, through the gate (`super::input`): part
+    /// of a burst, outside the file prompt, only a stop acts; a key that
+    /// arms, zeroes, homes or resets, or answers a question, is held until it
+    /// is clear that no key follows it; Caps Lock is watched for.
+    fn key(&mut self, key: &KeyEvent, at: Instant) -> Vec<Effect> {
         if key.kind == KeyEventKind::Release {
             return Vec::new();
         }
+        let mut effects = Vec::new();
+        // A held key that nothing followed in time acts first.
+        if let Some((held, held_at)) = self.gate.due(at) {
+            effects.extend(self.dispatch(&held, held_at));
+        }
+        self.expire_question(at);
+        let burst = self.gate.arrive(at);
         let keymap = &self.settings.keymap;
         let action = keymap.action(key);
         let name = Key::from_event(key).map_or_else(String::new, |k| k.to_string());
         if action.is_none() && ctrl_c(key) {
             self.record_action(Action::Quit, name);
-            return self.console.quit();
+            effects.extend(self.console.quit());
+            return effects;
         }
+        if burst {
+            if self.gate.burst_started()
+                && let Some(c) = self.console.confirm.take()
+            {
+                // A burst answers no question: the one before it goes too.
+                self.gate.let_question_go(c.what);
+            }
+            if self.console.prompt.is_some() {
+                // Pasted without bracketed paste: text, but an enter among
+                // it does not load (the operator checks the path first).
+                if key.code == KeyCode::Enter {
+                    self.gate.drop_key(true);
+                    return effects;
+                }
+                effects.extend(self.dispatch(key, at));
+                return effects;
+            }
+            if action == Some(Action::Stop) {
+                effects.extend(self.act(Action::Stop, name));
+            } else {
+                self.gate.drop_key(false);
+            }
+            return effects;
+        }
+        if self.console.prompt.is_none() {
+            if let Some(said) = self.gate.caps_evidence(keymap, key) {
+                self.console.say(said);
+                return effects;
+            }
+            let answers = self.console.confirm.as_ref().is_some_and(|c| Some(c.action) == action);
+            if action.is_some_and(|a| a.is_dangerous()) || answers {
+                self.gate.hold(*key, at);
+                return effects;
+            }
+        }
+        effects.extend(self.dispatch(key, at));
+        effects
+    }
+
+    /// A key past the gate: the file prompt's text while it is open (there a
+    /// stop key that is not a character, and ctrl-c, act), else its binding,
+    /// asking first where Caps Lock may have made it.
+    fn dispatch(&mut self, key: &KeyEvent, at: Instant) -> Vec<Effect> {
+        let keymap = &self.settings.keymap;
+        let action = keymap.action(key);
+        let name = Key::from_event(key).map_or_else(String::new, |k| k.to_string());
         if self.console.prompt.is_some() {
             // A path may hold a space: a stop key that types a character is
             // text, as long as another stop key is not.
@@ -640,10 +781,80 @@ impl Controller {
             };
             return edit.map_or_else(Vec::new, |e| self.console.prompt_key(e));
         }
-        match action {
-            Some(action) => self.act(action, name),
-            None => Vec::new(),
+        let Some(action) = action else { return Vec::new() };
+        let effects = match super::input::ambiguous(keymap, key) {
+            Some((letter, _, meant)) if self.console.confirm.is_none() => {
+                self.record_action(action, name.clone());
+                match self.gate.caps() {
+                    Some((capital, lower)) => self.console.say(format!(
+                        "refused: Caps Lock seems to be on ({capital} came for {lower}), so {name} may have been                          meant as {letter} ({}): turn Caps Lock off, then press {name} again",
+                        meant.help()
+                    )),
+                    None => {
+                        let what = match action {
+                            Action::Home => {
+                                let arm = &self.console.profile.arms[self.console.selected].name;
+                                format!("home the {arm} arm at half speed")
+                            }
+                            Action::ResetStop => "reset the latched E-STOP".to_string(),
+                            other => other.help().to_string(),
+                        };
+                        self.console.ask(
+                            action,
+                            format!(
+                                "{what} (if you meant {letter}, {}: Caps Lock is on, turn it off)",
+                                meant.help()
+                            ),
+                        );
+                    }
+                }
+                Vec::new()
+            }
+            _ => self.act(action, name),
+        };
+        self.gate.note_question(self.console.confirm.as_ref(), at);
+        effects
+    }
+
+    /// The open question goes when its time is up, counted from the arrival
+    /// of the key that asked, by `now` (a key's arrival, or the clock).
+    fn expire_question(&mut self, now: Instant) {
+        let within = Duration::from_secs_f64(super::state::CONFIRM_WITHIN);
+        if self.gate.question_expired(self.console.confirm.as_ref(), now, within) {
+            self.console.let_go();
         }
+        self.gate.note_question(self.console.confirm.as_ref(), now);
+    }
+
+    /// Pasted text: the file prompt's, whole (control characters dropped, so
+    /// that a newline does not load), when it is open; never keys.
+    fn paste(&mut self, text: &str) {
+        if self.console.prompt.is_some() {
+            for c in text.chars().filter(|c| !c.is_control()) {
+                self.console.prompt_key(PromptKey::Char(c));
+            }
+            return;
+        }
+        let n = text.chars().count();
+        self.console.say(format!(
+            "ignored pasted text ({n} characters): paste only into the file prompt ({}); keys act only when typed",
+            self.console.key(Action::LoadPath)
+        ));
+    }
+
+    /// Once a tick: the held key whose time has come, the end of a burst.
+    async fn gate_tick(&mut self) {
+        let now = Instant::now();
+        if let Some((held, at)) = self.gate.due(now) {
+            let effects = self.dispatch(&held, at);
+            self.effects(effects).await;
+            self.changes += 1;
+        }
+        let prompt_key = self.console.key(Action::LoadPath).to_string();
+        if let Some(said) = self.gate.burst_over(now, &prompt_key) {
+            self.console.say(said);
+        }
+        self.expire_question(now);
     }
 
     fn act(&mut self, action: Action, key: String) -> Vec<Effect> {
@@ -745,6 +956,7 @@ impl Controller {
     }
 
     fn snapshot(&mut self) {
+        self.changes = 0;
         self.explain_refusals();
         self.last_publish = Instant::now();
         self.published = (self.console.said, self.console.armed, self.console.link_lost);
@@ -760,8 +972,13 @@ impl Controller {
         if let Some(v) = &self.view {
             self.console.viewer = Some(v.viewer.view());
         }
-        let snapshot =
-            Snapshot { console: self.console.clone(), inputs: self.inputs, at: Instant::now(), quit: self.quit };
+        let snapshot = Snapshot {
+            console: self.console.clone(),
+            inputs: self.inputs,
+            at: Instant::now(),
+            quit: self.quit,
+            holding: self.gate.holding(),
+        };
         self.publish.send_replace(Arc::new(snapshot));
     }
 
@@ -854,7 +1071,9 @@ impl Controller {
         let rate = if lively { SNAPSHOT_RATE } else { SNAPSHOT_RATE_STILL };
         // Something said, armed or disarmed, lost or back: shown at once.
         let news = (self.console.said, self.console.armed, self.console.link_lost) != self.published;
-        if news || self.last_publish.elapsed().as_secs_f64() >= 1.0 / rate {
+        // Inputs since the last snapshot are shown now; with nothing new, at
+        // the rate (the terminal counts a silent stream as stalled).
+        if news || self.changes > 0 || self.last_publish.elapsed().as_secs_f64() >= 1.0 / rate {
             self.record_run();
             self.snapshot();
         }

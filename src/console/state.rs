@@ -828,11 +828,20 @@ impl Console {
     }
 
     /// Ask for a second press of `action` before it is done.
-    fn ask(&mut self, action: Action, what: String) {
+    pub fn ask(&mut self, action: Action, what: String) {
         let key = self.key(action).to_string();
         self.say(format!("{what}; press {key} again within {CONFIRM_WITHIN:.0} s to do it, any other key cancels"));
         // (The bottom line shows it key first, as a question.)
         self.confirm = Some(Confirm { action, until: self.now + CONFIRM_WITHIN, what });
+    }
+
+    /// The question's time is up: it leaves the screen, and the bottom line
+    /// says what was not done.
+    pub fn let_go(&mut self) {
+        if let Some(c) = self.confirm.take() {
+            let key = self.key(c.action).to_string();
+            self.reply(format!("not done: {key} was not pressed again within {CONFIRM_WITHIN:.0} s: {}", c.what));
+        }
     }
 
     /// What set zero would do, in numbers: where the console would then
@@ -1734,6 +1743,9 @@ impl Console {
 
     /// Time-outs of arming and of commands, and commands sent again.
     fn expire(&mut self) {
+        if self.confirm.as_ref().is_some_and(|c| self.now > c.until) {
+            self.let_go();
+        }
         if let Some(since) = self.arming
             && self.now - since > ARM_GRACE
         {

@@ -13,6 +13,10 @@ use tendon::profile::{BUILTIN_TEXT, Profile};
 use tendon::record::{QUEUE, Recorder, SessionRecord};
 use tendon::viewer::live::Viewer;
 
+/// The least time between two keys a hand presses (a burst is closer than
+/// `tendon::console::input::BURST_GAP`).
+pub const HAND: Duration = Duration::from_millis(40);
+
 /// A short cut beside the left arm's home, a few seconds long.
 pub const SHORT_CUT: &str = r#"
 name = "short cut"
@@ -52,6 +56,8 @@ impl Drop for CutFile {
 
 pub struct Live {
     pub handle: Handle,
+    /// When the last key was sent: keys go as a hand presses them, apart.
+    last_key: std::sync::Mutex<Option<Instant>>,
     pub recorder: Option<Arc<Recorder>>,
     pub viewer: Option<Arc<Viewer>>,
 }
@@ -104,7 +110,7 @@ impl Live {
         };
         let handle = start(console, settings, recorder.clone(), viewer.clone(), move || async move { Ok((link, ())) })
             .expect("the controller starts");
-        Live { handle, recorder, viewer }
+        Live { handle, recorder, viewer, last_key: std::sync::Mutex::new(None) }
     }
 
     /// The latest snapshot of the console.
@@ -112,10 +118,17 @@ impl Live {
         self.handle.latest()
     }
 
-    /// A key as the terminal would deliver it, once the controller has taken
-    /// it; true when it quits.
+    /// A key as the terminal would deliver it, pressed by hand (well apart
+    /// from the one before: closer keys are a burst, `input::BURST_GAP`),
+    /// once the controller has taken it; true when it quits.
     pub fn key(&self, code: KeyCode, modifiers: KeyModifiers) -> bool {
-        self.handle.send(Input::Key(KeyEvent::new(code, modifiers)));
+        let mut last = self.last_key.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(wait) = last.and_then(|l| (l + HAND).checked_duration_since(Instant::now())) {
+            std::thread::sleep(wait);
+        }
+        *last = Some(Instant::now());
+        drop(last);
+        self.handle.send(Input::key(KeyEvent::new(code, modifiers)));
         self.handle.settled(Duration::from_secs(2)).quit
     }
 
