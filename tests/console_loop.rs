@@ -156,3 +156,40 @@ async fn a_stop_that_cannot_be_sent_is_said_and_a_silent_stream_is_shown_stalled
     assert!(banner.starts_with("STREAM STALLED for 0.6 s"), "{banner}");
     live.quit().await;
 }
+
+/// Issue 22, finding 3: keys that come together (text pasted into a terminal
+/// without bracketed paste) answer no question and do nothing but stop: the
+/// question before them goes, and the operator is told once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_burst_of_keys_answers_no_question_and_only_stops() {
+    let profile = Profile::builtin().expect("valid");
+    let (link, _running) = in_process(Pack::new(PackConfig::from_profile(&profile)), Impairments::default());
+    let mut live = Live::start(link, 1000.0, None);
+    live.until("first telemetry", 2.0, |c| c.pack.is_some()).await;
+    live.char('A');
+    live.until("arming", 2.0, |c| c.armed).await;
+    // Armed, q asks; "qq" pasted neither quits nor leaves the question open.
+    assert!(!live.char('q'));
+    assert!(live.console().confirm.is_some(), "{:?}", live.console().log.back());
+    assert!(!live.burst("qq"), "a burst answered the question");
+    live.until("the burst told", 1.0, |c| {
+        c.log.back().is_some_and(|(_, m)| m.starts_with("ignored 2 keys that came faster than anyone types"))
+    })
+    .await;
+    let c = live.console();
+    let said = &c.log.back().expect("said").1;
+    assert!(said.contains("and the question before them (not done: quit"), "{said}");
+    assert!(c.confirm.is_none() && c.armed, "{:?}", c.log);
+    // Only a burst's first key acts (nothing showed it to be one yet): the
+    // step goes one smaller, not two smaller and two larger; a stop in a
+    // burst stops.
+    assert_eq!(c.step, 1);
+    live.burst("[[]]");
+    live.for_a_while(0.2, |_| {}).await;
+    assert_eq!(live.console().step, 0);
+    assert!(live.console().armed);
+    live.burst("xx x");
+    live.until("the stop", 1.0, |c| c.estop && !c.armed).await;
+    assert!(live.char('q'));
+    live.quit().await;
+}

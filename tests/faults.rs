@@ -186,8 +186,9 @@ async fn a_hostile_peer_is_counted_and_shown_and_never_gets_a_setpoint_outside_t
     let mut frames = 0;
     let started = Instant::now();
     while started.elapsed() < Duration::from_secs(3) {
-        live.key(KeyCode::PageDown, KeyModifiers::NONE);
-        live.key(KeyCode::Right, KeyModifiers::NONE);
+        // One key a frame, 20 ms apart: closer keys would be a burst, dropped.
+        let code = if frames % 2 == 0 { KeyCode::PageDown } else { KeyCode::Right };
+        live.key(code, KeyModifiers::NONE);
         let snapshot = live.frame();
         // The screens draw whatever the peer sent.
         let mut terminal = ratatui::Terminal::new(ratatui::backend::TestBackend::new(200, 60)).expect("terminal");

@@ -132,6 +132,8 @@ async fn the_report_tells_an_aborted_run_from_the_finished_one_after_it() {
     live.for_a_while(0.3, |_| {}).await;
     // The second: the stop reset, armed again, planned from where the first
     // left the arm, run to its end.
+    // shift-r asks first: with Caps Lock on it would be r (run or pause).
+    live.char('R');
     live.char('R');
     live.char('A');
     live.until("arming again", 2.0, |c| c.armed).await;

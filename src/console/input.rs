@@ -32,6 +32,15 @@ pub const BURST_GAP: Duration = Duration::from_millis(15);
 /// that arrived just behind it.
 pub const HOLD: Duration = Duration::from_millis(20);
 
+/// What the gate makes of a key's arrival.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Arrival {
+    /// Less than `BURST_GAP` after the key before.
+    pub burst: bool,
+    /// The first key seen to be part of this burst.
+    pub started: bool,
+}
+
 /// The gate's state: the last key's arrival, the burst under way, a key held
 /// back, Caps Lock, and the question the console is asking.
 #[derive(Debug, Default)]
@@ -53,24 +62,20 @@ pub struct Gate {
 }
 
 impl Gate {
-    /// A key arrived at `at`: whether it is part of a burst. The first key
-    /// of a burst drops the key held back, if any (counted).
-    pub fn arrive(&mut self, at: Instant) -> bool {
+    /// A key arrived at `at`: whether it is part of a burst, and whether it
+    /// is the first key seen to be (the burst then lets an open question
+    /// go). A burst's start drops the key held back, if any (counted).
+    pub fn arrive(&mut self, at: Instant) -> Arrival {
         let burst = self.last.is_some_and(|last| at.saturating_duration_since(last) < BURST_GAP);
         self.last = Some(at.max(self.last.unwrap_or(at)));
-        if burst && !self.in_burst {
+        let started = burst && !self.in_burst;
+        if started {
             self.in_burst = true;
             if self.held.take().is_some() {
                 self.dropped += 1;
             }
         }
-        burst
-    }
-
-    /// Whether this is the burst's first key to be seen as one (the burst
-    /// then lets an open question go).
-    pub fn burst_started(&self) -> bool {
-        self.in_burst && self.dropped == 0 && self.let_go.is_none()
+        Arrival { burst, started }
     }
 
     pub fn drop_key(&mut self, enter_in_prompt: bool) {
@@ -195,14 +200,14 @@ mod tests {
     fn keys_closer_than_the_gap_are_a_burst_and_a_keyboards_repeat_is_not() {
         let t0 = Instant::now();
         let mut gate = Gate::default();
-        assert!(!gate.arrive(t0));
+        assert!(!gate.arrive(t0).burst);
         // Auto-repeat: 30 ms apart.
-        assert!(!gate.arrive(t0 + Duration::from_millis(30)));
-        assert!(!gate.arrive(t0 + Duration::from_millis(60)));
+        assert!(!gate.arrive(t0 + Duration::from_millis(30)).burst);
+        assert!(!gate.arrive(t0 + Duration::from_millis(60)).burst);
         // A paste: all within a millisecond.
-        assert!(gate.arrive(t0 + Duration::from_micros(60_100)));
+        assert_eq!(gate.arrive(t0 + Duration::from_micros(60_100)), Arrival { burst: true, started: true });
         gate.drop_key(false);
-        assert!(gate.arrive(t0 + Duration::from_micros(60_200)));
+        assert_eq!(gate.arrive(t0 + Duration::from_micros(60_200)), Arrival { burst: true, started: false });
         gate.drop_key(false);
         assert_eq!(gate.burst_over(t0 + Duration::from_millis(61), "p"), None, "not over yet");
         let said = gate.burst_over(t0 + Duration::from_millis(80), "p").expect("told once");
@@ -222,7 +227,7 @@ mod tests {
         // A key right behind it: the held one is a burst's first, dropped.
         gate.arrive(t0 + Duration::from_secs(1));
         gate.hold(key('Z'), t0 + Duration::from_secs(1));
-        assert!(gate.arrive(t0 + Duration::from_millis(1003)));
+        assert!(gate.arrive(t0 + Duration::from_millis(1003)).started);
         assert!(!gate.holding());
         let said = gate.burst_over(t0 + Duration::from_secs(2), "p").expect("told");
         assert!(said.starts_with("ignored 1 key that came"), "{said}");

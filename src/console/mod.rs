@@ -10,6 +10,7 @@ pub mod metronome;
 pub mod replay;
 pub mod run;
 pub mod sequence;
+pub mod shared;
 pub mod state;
 pub mod tools;
 pub mod view;

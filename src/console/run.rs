@@ -709,7 +709,7 @@ impl Controller {
             effects.extend(self.dispatch(&held, held_at));
         }
         self.expire_question(at);
-        let burst = self.gate.arrive(at);
+        let arrival = self.gate.arrive(at);
         let keymap = &self.settings.keymap;
         let action = keymap.action(key);
         let name = Key::from_event(key).map_or_else(String::new, |k| k.to_string());
@@ -718,8 +718,8 @@ impl Controller {
             effects.extend(self.console.quit());
             return effects;
         }
-        if burst {
-            if self.gate.burst_started()
+        if arrival.burst {
+            if arrival.started
                 && let Some(c) = self.console.confirm.take()
             {
                 // A burst answers no question: the one before it goes too.

@@ -54,8 +54,8 @@ pub struct Tracking {
     pub sum: f64,
     pub max: f64,
     pub last: f64,
-    /// (arm, measured tip), newest last.
-    pub trail: std::collections::VecDeque<(usize, Vec3)>,
+    /// (arm, measured tip), newest last. Shared in chunks: every snapshot copies it.
+    pub trail: super::shared::SharedDeque<(usize, Vec3)>,
 }
 
 impl Tracking {

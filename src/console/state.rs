@@ -254,8 +254,8 @@ pub struct Console {
     pub link: LinkView,
     /// Where diagnostics go, for the help screen.
     pub log_path: Option<String>,
-    /// (seconds since start, message).
-    pub log: VecDeque<(f64, String)>,
+    /// (seconds since start, message). Shared in chunks: every snapshot copies it.
+    pub log: super::shared::SharedDeque<(f64, String)>,
     /// Stream time, s.
     pub now: f64,
     /// Motor positions being commanded, counts (motors 1-19), as on the wire.
@@ -420,7 +420,7 @@ impl Console {
             solve: None,
             link: LinkView::default(),
             log_path: None,
-            log: VecDeque::new(),
+            log: Default::default(),
             now: 0.0,
             commanded: [0; MOTORS],
             position: [0.0; MOTORS],

@@ -15,7 +15,7 @@ use tendon::viewer::live::Viewer;
 
 /// The least time between two keys a hand presses (a burst is closer than
 /// `tendon::console::input::BURST_GAP`).
-pub const HAND: Duration = Duration::from_millis(40);
+pub const HAND: Duration = Duration::from_millis(20);
 
 /// A short cut beside the left arm's home, a few seconds long.
 pub const SHORT_CUT: &str = r#"
@@ -129,6 +129,24 @@ impl Live {
         *last = Some(Instant::now());
         drop(last);
         self.handle.send(Input::key(KeyEvent::new(code, modifiers)));
+        self.handle.settled(Duration::from_secs(2)).quit
+    }
+
+    /// `text` as a terminal without bracketed paste delivers a paste: every
+    /// character a key, all read at one moment (after a hand's pause);
+    /// true when it quits.
+    pub fn burst(&self, text: &str) -> bool {
+        let mut last = self.last_key.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(wait) = last.and_then(|l| (l + HAND).checked_duration_since(Instant::now())) {
+            std::thread::sleep(wait);
+        }
+        let at = Instant::now();
+        *last = Some(at);
+        drop(last);
+        for c in text.chars() {
+            let modifiers = if c.is_ascii_uppercase() { KeyModifiers::SHIFT } else { KeyModifiers::NONE };
+            self.handle.send(Input::Key(KeyEvent::new(KeyCode::Char(c), modifiers), at));
+        }
         self.handle.settled(Duration::from_secs(2)).quit
     }
 
