@@ -57,6 +57,20 @@ async fn pack(socket: UdpSocket, mut pack: Pack, arrivals: mpsc::UnboundedSender
     }
 }
 
+/// The CPU time the stream's thread has had so far, ns (Linux's schedstat):
+/// what the paste costs the stream, whatever else the machine is doing.
+fn stream_cpu_ns() -> u64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else { return 0 };
+    for task in tasks.flatten() {
+        let comm = std::fs::read_to_string(task.path().join("comm")).unwrap_or_default();
+        if comm.trim() == "tendon-stream" {
+            let stat = std::fs::read_to_string(task.path().join("schedstat")).unwrap_or_default();
+            return stat.split_whitespace().next().and_then(|n| n.parse().ok()).unwrap_or(0);
+        }
+    }
+    0
+}
+
 fn key(handle: &Handle, code: KeyCode, modifiers: KeyModifiers, at: Instant) {
     handle.send(Input::Key(KeyEvent::new(code, modifiers), at));
 }
@@ -97,6 +111,8 @@ fn main() {
         let text: Vec<char> = TEXT.chars().cycle().take(PASTED).collect();
         // [without a paste, with one]: the longest gaps on the stream's clock and at the pack.
         let mut worst = [[0.0f64; 2]; 2];
+        // [without, with]: the stream thread's CPU in the second after, ms.
+        let mut cpu = [Vec::new(), Vec::new()];
         let mut moving_at_paste = 0;
         for trial in 0..2 * TRIALS {
             // Every other trial the same motion without a paste: what the
@@ -112,6 +128,7 @@ fn main() {
             tokio::time::sleep(Duration::from_millis(20)).await;
             moving_at_paste += usize::from(pasting && handle.latest().console.arms[0].moving.is_some());
             while arrivals.try_recv().is_ok() {}
+            let cpu_before = stream_cpu_ns();
             let at = Instant::now();
             if pasting {
                 for &c in &text {
@@ -119,6 +136,7 @@ fn main() {
                 }
             }
             tokio::time::sleep(Duration::from_millis(1000)).await;
+            cpu[usize::from(pasting)].push(stream_cpu_ns().saturating_sub(cpu_before) as f64 * 1e-6);
             let mut got = Vec::new();
             while let Ok(a) = arrivals.try_recv() {
                 got.push(a);
@@ -143,6 +161,17 @@ fn main() {
              trials with the arm moving when it came): longest gap between setpoints {:.3} ms (stream's clock), \
              {:.3} ms (at the pack); the same motion without a paste: {:.3} ms, {:.3} ms",
             worst[1][0], worst[1][1], worst[0][0], worst[0][1]
+        );
+        let median = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let (with, without) = (median(&mut cpu[1]), median(&mut cpu[0]));
+        println!(
+            "the stream thread's CPU in the second after: {with:.2} ms with the paste, {without:.2} ms without \
+             (medians of {TRIALS}): the paste's {PASTED} keys cost it {:.2} ms, {:.2} us a key",
+            with - without,
+            (with - without) * 1e3 / PASTED as f64
         );
     });
 }
