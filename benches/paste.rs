@@ -106,7 +106,7 @@ fn main() {
         tokio::time::sleep(Duration::from_millis(300)).await;
         press(&handle, KeyCode::Char('A'), KeyModifiers::SHIFT).await;
         tokio::time::sleep(Duration::from_millis(300)).await;
-        assert!(handle.latest().console.armed, "not armed: {:?}", handle.latest().console.log.back());
+        assert!(handle.latest().console.armed(), "not armed: {:?}", handle.latest().console.log.back());
         press(&handle, KeyCode::Char(']'), KeyModifiers::NONE).await;
         let text: Vec<char> = TEXT.chars().cycle().take(PASTED).collect();
         // [without a paste, with one]: the longest gaps on the stream's clock and at the pack.

@@ -918,9 +918,14 @@ impl Controller {
 
     /// Send a message now; a failure is said and recorded, never dropped.
     async fn send(&mut self, message: Message) {
-        if let Err(e) = self.link.send(message).await {
-            tracing::warn!(error = %e, "command not sent");
-            self.console.say(format!("command not sent: {e}; check the link"));
+        match self.link.send(message.clone()).await {
+            // Its answer is matched by this number.
+            Ok(Some(sequence)) => self.console.sent(&message, sequence),
+            Ok(None) => {}
+            Err(e) => {
+                tracing::warn!(error = %e, "command not sent");
+                self.console.say(format!("command not sent: {e}; check the link"));
+            }
         }
     }
 
@@ -959,7 +964,7 @@ impl Controller {
         self.changes = 0;
         self.explain_refusals();
         self.last_publish = Instant::now();
-        self.published = (self.console.said, self.console.armed, self.console.link_lost);
+        self.published = (self.console.said, self.console.armed(), self.console.link_lost);
         // Copied for the screen here, not at every tick: the error counts are
         // keyed by strings.
         self.console.link.stats.clone_from(&self.link.stats);
@@ -1005,7 +1010,7 @@ impl Controller {
                             r.record(Record::telemetry(frame.sequence, &t, &self.console.commanded));
                         }
                     }
-                    Message::Ack { command, reply, .. } => self.console.acknowledged(command, reply),
+                    Message::Ack { sequence, command, reply } => self.console.acknowledged(sequence, command, reply),
                     Message::Welcome { limits, .. } => self.welcome(limits),
                     _ => {}
                 },
@@ -1070,7 +1075,7 @@ impl Controller {
         let lively = busy || self.last_input.elapsed() < Duration::from_secs(1);
         let rate = if lively { SNAPSHOT_RATE } else { SNAPSHOT_RATE_STILL };
         // Something said, armed or disarmed, lost or back: shown at once.
-        let news = (self.console.said, self.console.armed, self.console.link_lost) != self.published;
+        let news = (self.console.said, self.console.armed(), self.console.link_lost) != self.published;
         // Inputs since the last snapshot are shown now; with nothing new, at
         // the rate (the terminal counts a silent stream as stalled).
         if news || self.changes > 0 || self.last_publish.elapsed().as_secs_f64() >= 1.0 / rate {

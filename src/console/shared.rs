@@ -69,13 +69,15 @@ impl<T: Clone> SharedDeque<T> {
     }
 
     /// Oldest first.
-    pub fn iter(&self) -> impl DoubleEndedIterator<Item = &T> + '_ {
+    pub fn iter(&self) -> Iter<'_, T> {
         let skip = self.skip;
-        self.chunks
+        let inner = self
+            .chunks
             .iter()
             .enumerate()
             .flat_map(move |(i, c)| c[if i == 0 { skip } else { 0 }..].iter())
-            .chain(self.tail.iter())
+            .chain(self.tail.iter());
+        Iter { inner: Box::new(inner), left: self.len }
     }
 
     /// Keep the oldest `keep`.
@@ -88,6 +90,45 @@ impl<T: Clone> SharedDeque<T> {
         for v in kept {
             self.push_back(v);
         }
+    }
+}
+
+/// The elements, oldest first (both ways, and of known length).
+pub struct Iter<'a, T> {
+    inner: Box<dyn DoubleEndedIterator<Item = &'a T> + 'a>,
+    left: usize,
+}
+
+impl<'a, T> Iterator for Iter<'a, T> {
+    type Item = &'a T;
+
+    fn next(&mut self) -> Option<&'a T> {
+        let next = self.inner.next()?;
+        self.left -= 1;
+        Some(next)
+    }
+
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        (self.left, Some(self.left))
+    }
+}
+
+impl<T> DoubleEndedIterator for Iter<'_, T> {
+    fn next_back(&mut self) -> Option<Self::Item> {
+        let next = self.inner.next_back()?;
+        self.left -= 1;
+        Some(next)
+    }
+}
+
+impl<T> ExactSizeIterator for Iter<'_, T> {}
+
+impl<'a, T: Clone> IntoIterator for &'a SharedDeque<T> {
+    type Item = &'a T;
+    type IntoIter = Iter<'a, T>;
+
+    fn into_iter(self) -> Iter<'a, T> {
+        self.iter()
     }
 }
 
@@ -136,6 +177,8 @@ mod tests {
             assert_eq!(shared.back(), plain.back());
         }
         assert!(shared.iter().rev().eq(plain.iter().rev()));
+        assert!(shared.iter().rev().take(8).rev().eq(plain.iter().rev().take(8).rev()));
+        assert_eq!((&shared).into_iter().len(), plain.len());
         shared.truncate(150);
         plain.truncate(150);
         assert!(shared.iter().eq(plain.iter()));
