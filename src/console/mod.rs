@@ -6,12 +6,14 @@
 pub mod action;
 pub mod arming;
 pub mod commands;
+pub mod input;
 pub mod keymap;
 pub mod metronome;
 pub mod replay;
 pub mod run;
 pub mod said;
 pub mod sequence;
+pub mod shared;
 pub mod state;
 pub mod tools;
 pub mod view;

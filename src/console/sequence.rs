@@ -4,7 +4,6 @@
 
 use crate::ik::Target;
 use crate::kinematics::tool_pose;
-use crate::math::Vec3;
 use crate::path::plan::lerp;
 use crate::path::{Act, Plan, Sequence};
 use crate::profile::Profile;
@@ -21,8 +20,6 @@ pub const RESUME_ANGLE: f64 = 1.0;
 /// How far any cable may be from the plan's length when a run resumes, mm:
 /// the same tool pose by another shape of the sections is another arm.
 pub const RESUME_CABLE: f64 = 1.0;
-/// Measured tip samples kept for drawing.
-const TRAIL: usize = 4000;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum RunState {
@@ -60,8 +57,6 @@ pub struct Tracking {
     pub sum: f64,
     pub max: f64,
     pub last: f64,
-    /// (arm, measured tip), newest last.
-    pub trail: std::collections::VecDeque<(usize, Vec3)>,
 }
 
 impl Tracking {
@@ -137,9 +132,7 @@ impl SequenceRun {
             pausing: false,
             aborting: false,
             next_event: 0,
-            // Its whole length now: the stream's tick pushes onto it, and
-            // allocates nothing (tests/alloc.rs).
-            tracking: Tracking { trail: std::collections::VecDeque::with_capacity(TRAIL), ..Tracking::default() },
+            tracking: Tracking::default(),
         }
     }
 
@@ -299,9 +292,5 @@ impl SequenceRun {
         t.sum += error;
         t.max = t.max.max(error);
         t.last = error;
-        if t.trail.len() == TRAIL {
-            t.trail.pop_front();
-        }
-        t.trail.push_back((arm, tip));
     }
 }

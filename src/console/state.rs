@@ -254,8 +254,8 @@ pub struct Console {
     pub link: LinkView,
     /// Where diagnostics go, for the help screen.
     pub log_path: Option<String>,
-    /// (seconds since start, message).
-    pub log: VecDeque<(f64, Said)>,
+    /// (seconds since start, message). Shared in chunks: every snapshot copies it.
+    pub log: super::shared::SharedDeque<(f64, Said)>,
     /// Stream time, s.
     pub now: f64,
     /// Motor positions being commanded, counts (motors 1-19), as on the wire.
@@ -429,7 +429,7 @@ impl Console {
             solve: None,
             link: LinkView::default(),
             log_path: None,
-            log: VecDeque::new(),
+            log: Default::default(),
             now: 0.0,
             commanded: [0; MOTORS],
             position: [0.0; MOTORS],
@@ -941,11 +941,20 @@ impl Console {
     }
 
     /// Ask for a second press of `action` before it is done.
-    fn ask(&mut self, action: Action, what: String) {
+    pub fn ask(&mut self, action: Action, what: String) {
         let key = self.key(action).to_string();
         self.say(format!("{what}; press {key} again within {CONFIRM_WITHIN:.0} s to do it, any other key cancels"));
         // (The bottom line shows it key first, as a question.)
         self.confirm = Some(Confirm { action, until: self.now + CONFIRM_WITHIN, what });
+    }
+
+    /// The question's time is up: it leaves the screen, and the bottom line
+    /// says what was not done.
+    pub fn let_go(&mut self) {
+        if let Some(c) = self.confirm.take() {
+            let key = self.key(c.action).to_string();
+            self.reply(format!("not done: {key} was not pressed again within {CONFIRM_WITHIN:.0} s: {}", c.what));
+        }
     }
 
     /// What set zero would do, in numbers: where the console would then
@@ -1443,7 +1452,7 @@ impl Console {
         if action == Action::RunPause && state == RunState::Running {
             let Some(run) = &mut self.sequence else { return Vec::new() };
             if run.aborting {
-                self.say("refused: the run is aborting; it ends once it has slowed to rest");
+                self.warn("refused: the run is aborting; it ends once it has slowed to rest");
                 return Vec::new();
             }
             // Slowed to rest within the cables' acceleration, not stopped in a tick.
@@ -1546,15 +1555,15 @@ impl Console {
         let clock_accel = self.clock_accel;
         let Some(run) = &mut self.sequence else { return Vec::new() };
         if run.pausing {
-            self.say("refused: the run is slowing to its pause; step once it has paused");
+            self.warn("refused: the run is slowing to its pause; step once it has paused");
             return Vec::new();
         }
         if action == Action::StepBack || run.direction < 0.0 {
-            self.say(format!("refused: the run is moving; pause first ({pause}), then step"));
+            self.warn(format!("refused: the run is moving; pause first ({pause}), then step"));
             return Vec::new();
         }
         let Some(stop) = run.next_stop(clock_accel) else {
-            self.say(format!("refused: no waypoint ahead to pause at; pause ({pause}) or let it run to the end"));
+            self.warn(format!("refused: no waypoint ahead to pause at; pause ({pause}) or let it run to the end"));
             return Vec::new();
         };
         run.stop_at = Some(stop);
@@ -1989,6 +1998,9 @@ impl Console {
 
     /// Time-outs of arming and of commands, and commands sent again.
     fn expire(&mut self) {
+        if self.confirm.as_ref().is_some_and(|c| self.now > c.until) {
+            self.let_go();
+        }
         if self.transit(Event::Tick { now: self.now }).ended == Some(Ended::ArmTimedOut) {
             let state = self.pack.as_ref().map_or("nothing", |t| state_name(t.state));
             self.warn(format!(
