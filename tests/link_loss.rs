@@ -203,19 +203,33 @@ async fn the_stream_holds_at_50_a_second_while_idle_and_runs_at_full_rate_from_t
     live.quit().await;
 }
 
-/// A stop whose quick-stop is lost, resent and lost again until the console
+/// A disarm whose disable is lost, resent and lost again until the console
 /// gives up on it, leaves a pack armed that the console no longer is: the
 /// console goes on stopping it (at most once a second) until it is down.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_pack_armed_without_the_console_is_quick_stopped() {
     let (mut live, pack) = armed().await;
     pack.commands.store(false, Ordering::Relaxed);
-    live.char(' ');
-    live.until("the stop unacknowledged", 3.0, |c| c.log.iter().any(|(_, m)| m.contains("did not acknowledge"))).await;
-    assert_eq!(pack.state(), PackState::Armed, "every quick-stop was lost");
+    live.char('D');
+    live.until("the disarm unacknowledged", 3.0, |c| c.log.iter().any(|(_, m)| m.contains("did not acknowledge")))
+        .await;
+    assert_eq!(pack.state(), PackState::Armed, "every disable was lost");
     pack.commands.store(true, Ordering::Relaxed);
     until_pack(&pack, Duration::from_secs(3), |s| s != PackState::Armed).await;
     assert!(live.console().log.iter().any(|(_, m)| m.contains("quick-stopping the pack")), "the console says why");
+    live.quit().await;
+}
+
+/// A stop whose every command frame is lost still reaches the pack: the
+/// setpoints after it carry the console's E-STOP latch, and the pack
+/// quick-stops on the first it takes (docs/protocol.md, "E-STOP").
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stop_reaches_the_pack_with_every_command_lost() {
+    let (live, pack) = armed().await;
+    pack.commands.store(false, Ordering::Relaxed);
+    live.char(' ');
+    until_pack(&pack, Duration::from_millis(500), |s| s != PackState::Armed).await;
+    assert_ne!(pack.state(), PackState::Armed, "the pack is still armed with the console stopped");
     live.quit().await;
 }
 

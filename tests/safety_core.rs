@@ -270,6 +270,8 @@ fn every_message_carries_the_severity_it_was_said_with() {
     assert!(
         b.console.log.iter().any(|(_, m)| m.starts_with("the pack reports a fault") && m.severity == Severity::Fault)
     );
+    b.pack.remove_cause(0);
+    b.run(0.05);
     b.act(Action::ClearFault);
     b.run(0.05);
     let (severity, text) = last(&b);

@@ -187,8 +187,15 @@ fn a_running_sequence_shows_its_stage_progress_and_tracking() {
     let small = screen(&mut rig, 80, 24);
     line_with(&small, "sequence (next: cables)");
     line_with(&small, "r run/pause");
-    // The file prompt.
+    // The file prompt, once the run has slowed to its pause (a load is
+    // refused while it is still slowing).
     rig.act(Action::RunPause);
+    for _ in 0..100 {
+        if rig.console.sequence.as_ref().is_some_and(|r| r.state != tendon::console::sequence::RunState::Running) {
+            break;
+        }
+        rig.run(0.05);
+    }
     // The paused run would be dropped: the prompt opens at the second press.
     rig.act(Action::LoadPath);
     assert!(rig.console.prompt.is_none());

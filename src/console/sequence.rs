@@ -18,8 +18,11 @@ pub const RESUME_TOLERANCE: f64 = 1.0;
 /// resumes, degrees: the move back onto the plan turns a running tool no more.
 pub const RESUME_ANGLE: f64 = 1.0;
 /// How far any cable may be from the plan's length when a run resumes, mm:
-/// the same tool pose by another shape of the sections is another arm.
-pub const RESUME_CABLE: f64 = 1.0;
+/// the same tool pose by another shape of the sections is another arm. A
+/// jog within the tip's tolerance re-shapes the sections too (a 0.5 mm jog
+/// moved a cable 1.2 mm), and the move back onto the plan is planned and
+/// checked: this only refuses an arm bent otherwise.
+pub const RESUME_CABLE: f64 = 3.0;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum RunState {

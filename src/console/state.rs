@@ -2119,7 +2119,17 @@ impl Console {
     fn hold_setpoint(&self) -> Setpoint {
         // The latch goes out with every setpoint: the pack latches its own.
         let flags = if self.estop() { ESTOP_LATCHED } else { 0 };
-        Setpoint { time_us: (self.now * 1e6) as u64, positions: self.commanded, spindle_rpm: 0, flags }
+        // A hold's positions are ignored by the pack; while disarmed they are
+        // what it reports, whatever that is, and no frame of the console's
+        // names a position outside travel.
+        let mut positions = self.commanded;
+        for m in &self.profile.motors {
+            let (low, high) = m.travel_counts();
+            if let Some(p) = usize::from(m.id).checked_sub(1).and_then(|i| positions.get_mut(i)) {
+                *p = i64::from(*p).clamp(low, high).clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32;
+            }
+        }
+        Setpoint { time_us: (self.now * 1e6) as u64, positions, spindle_rpm: 0, flags }
     }
 }
 
