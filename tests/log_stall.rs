@@ -153,9 +153,17 @@ async fn a_log_that_blocks_does_not_delay_the_quick_stop() {
     // The console still quits, its log stuck: it waits for the log a bounded time.
     tmux.key("q");
     let at = Instant::now();
+    let mut again = false;
     loop {
         if std::fs::read_to_string(&status).is_ok_and(|s| s.contains("exit=0")) {
             break;
+        }
+        // A terminal loop that was late to read the two keys takes them
+        // together, as a burst, drops the q and says so (seen once in CI on
+        // a loaded machine): the operator presses it again, and so does this.
+        if !again && at.elapsed() > Duration::from_secs(1) && tmux.screen().contains("ignored 1 key") {
+            again = true;
+            tmux.key("q");
         }
         assert!(at.elapsed() < Duration::from_secs(10), "the console did not exit:\n{}", tmux.screen());
         std::thread::sleep(Duration::from_millis(50));
