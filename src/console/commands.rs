@@ -30,13 +30,6 @@ struct Pending {
     unframed: usize,
 }
 
-/// A command the pack answered.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Answered {
-    pub command: Command,
-    pub argument: u16,
-}
-
 /// The commands waiting for their answers, oldest first.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Commands {
@@ -77,12 +70,11 @@ impl Commands {
     /// the command it answers, no longer waited for; `None` for an answer
     /// to nothing waited for (a copy whose first answer was taken, a command
     /// replaced or cancelled since, or one never sent).
-    pub fn answer(&mut self, sequence: u64, code: u8) -> Option<Answered> {
+    pub fn answer(&mut self, sequence: u64, code: u8) -> Option<Command> {
         let command = command(code)?;
         let i =
             self.pending.iter().position(|p| p.command == command && p.sequences[..p.framed].contains(&sequence))?;
-        let p = self.pending.remove(i);
-        Some(Answered { command: p.command, argument: p.argument })
+        Some(self.pending.remove(i).command)
     }
 
     /// Forget every command waited for: a stop (whose own quick-stop is sent
@@ -137,7 +129,7 @@ mod tests {
         assert_eq!(c.answer(10, Command::Enable as u8), None, "the old enable's late answer");
         assert!(c.awaits(Command::Enable));
         assert_eq!(c.answer(20, Command::Disable as u8), None, "another command's code");
-        assert_eq!(c.answer(20, Command::Enable as u8).map(|a| a.command), Some(Command::Enable));
+        assert_eq!(c.answer(20, Command::Enable as u8), Some(Command::Enable));
         assert!(!c.awaits(Command::Enable));
         assert_eq!(c.answer(20, Command::Enable as u8), None, "a second answer to the same frame");
     }
@@ -153,7 +145,7 @@ mod tests {
         c.due(0.05, &mut out);
         assert_eq!(out, vec![Message::command(Command::SetZero, 0)]);
         c.framed(&out[0], 7);
-        assert_eq!(c.answer(7, Command::SetZero as u8).map(|a| a.command), Some(Command::SetZero));
+        assert_eq!(c.answer(7, Command::SetZero as u8), Some(Command::SetZero));
         assert_eq!(c.answer(1, Command::SetZero as u8), None, "the first copy's answer, after the second's");
     }
 

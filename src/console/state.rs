@@ -14,7 +14,7 @@ mod pace;
 
 use super::action::Action;
 pub use super::arming::ARM_GRACE;
-use super::arming::{Arming, Ended, Event};
+use super::arming::{Arming, Ended, Event, Refusal};
 use super::commands::Commands;
 pub use super::commands::{COMMAND_TIMEOUT, RESEND};
 use super::keymap::Keymap;
@@ -1056,21 +1056,25 @@ impl Console {
 
     /// Arm the pack where the motors are, if they are where they may be.
     fn arm(&mut self) -> Vec<Effect> {
-        if self.estop() {
-            self.warn(format!(
-                "cannot arm: the E-STOP is latched; reset it ({}) once it is safe, then arm",
-                self.key(Action::ResetStop)
-            ));
-            return Vec::new();
+        // What the arming's own table refuses, in its words first.
+        match self.arming.next(Event::Arm { now: self.now }).1.refused {
+            Some(Refusal::StopLatched) => {
+                self.warn(format!(
+                    "cannot arm: the E-STOP is latched; reset it ({}) once it is safe, then arm",
+                    self.key(Action::ResetStop)
+                ));
+                return Vec::new();
+            }
+            // Arming again must not re-seat the stream on the measured
+            // positions, which lag a moving arm: that would be a jump.
+            Some(Refusal::AlreadyArmed) => {
+                self.warn("already armed");
+                return Vec::new();
+            }
+            Some(Refusal::NothingToReset) | None => {}
         }
         if self.link_lost {
             self.warn("cannot arm: the link is lost");
-            return Vec::new();
-        }
-        if self.arming.wants_armed() {
-            // Arming again must not re-seat the stream on the measured
-            // positions, which lag a moving arm: that would be a jump.
-            self.warn("already armed");
             return Vec::new();
         }
         let Some(t) = self.pack else {
@@ -1938,25 +1942,24 @@ impl Console {
             tracing::debug!(sequence, code, ?reply, "an answer to no command waited for");
             return;
         };
-        let command = Some(answered.command);
-        if answered.command == Command::ResetStop {
+        if answered == Command::ResetStop {
             self.reset_at = self.now;
         }
-        if answered.command == Command::Enable {
+        if answered == Command::Enable {
             self.transit(Event::EnableAnswered { accepted: reply == Reply::Accepted });
         }
-        let name = command.map_or("an unknown command", command_name);
+        let name = command_name(answered);
         let why = match reply {
             Reply::Accepted => {
-                match command {
-                    Some(Command::SetZero) => {
+                match answered {
+                    Command::SetZero => {
                         self.restarted = None;
                         self.say(
                             "zero set: every motor's present position is now its zero; the arms are taken to be \
                          straight there",
                         )
                     }
-                    Some(Command::ClearFault) => {
+                    Command::ClearFault => {
                         self.say(format!("fault cleared: arm ({}) when ready", self.key(Action::Arm)))
                     }
                     _ => {}
@@ -1977,7 +1980,7 @@ impl Console {
     }
 
     pub fn lost(&mut self) {
-        self.halt("the link is lost");
+        // (The transition below halts a run and settles.)
         self.commands.clear();
         if !self.link_lost {
             self.alarm(
